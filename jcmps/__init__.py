@@ -1,0 +1,27 @@
+"""jcmps: a JAX, differentiable, multiphase compressible-incompressible MPS solver for water slamming."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+__version__ = "0.1.0"
+
+from .config import AIR, WATER, ConfigError, Phase, RunOptions, Scheme, SolverOptions  # noqa: E402
+from .simulation import Result, RunConfig, Simulation, SimulationError, load_config, run  # noqa: E402
+
+__all__ = [
+    "AIR",
+    "WATER",
+    "ConfigError",
+    "Phase",
+    "Result",
+    "RunConfig",
+    "RunOptions",
+    "Scheme",
+    "Simulation",
+    "SimulationError",
+    "SolverOptions",
+    "__version__",
+    "load_config",
+    "run",
+]

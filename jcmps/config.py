@@ -1,0 +1,280 @@
+"""Configuration: static scheme switches, solver options, phases and run options.
+
+Two kinds of settings exist and they are kept apart on purpose:
+
+* **Static** settings (``Scheme``, ``SolverOptions``, ``RunOptions``) choose which code is compiled. They are
+  frozen, hashable dataclasses passed to ``jax.jit`` as static arguments, so a scheme that is switched off costs
+  nothing at run time (its code is never traced).
+* **Physical float parameters** (``Phase`` densities, viscosities, sound speeds, gravity, Δt, ECS bounds) become a
+  pytree of arrays (``jcmps.particles.Physics``) that is traced, differentiable and vmappable.
+
+Every dataclass here can be read from a TOML table; unknown keys, wrong types and non-physical values raise
+``ConfigError`` naming the field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass
+from typing import Any, Literal
+
+
+class ConfigError(ValueError):
+    """A user error in a scene, a configuration file or a ``--set`` override."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Static scheme switches
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """Which MPS operators are compiled (all static).
+
+    Attributes:
+        source: ``"hs"`` for the higher-order source (1/n0)(Dn/Dt)* (Khayyer & Gotoh 2009), ``"standard"`` for
+            the classic γ (n* − n0)/(n0 Δt²).
+        relaxation: γ of the standard source (ignored by HS).
+        laplacian: ``"hl"`` for the higher-order Laplacian (5 − d) re / r³ (Khayyer & Gotoh 2010), ``"standard"``
+            for 2d/(λ n0) w.
+        hl_normalisation: ``"lattice"`` scales the HL Laplacian so that it is exact for φ = |r|² on the initial
+            lattice; ``"published"`` uses the published coefficient (5 − d) re / r³ unscaled (3/2 too strong in
+            2D, see README).
+        ecs: error-compensating source (Khayyer & Gotoh 2011).
+        gradient: ``"symmetric"`` (p_i + p_j: antisymmetric pair forces, momentum conserving), ``"standard"``
+            (p_j − p̂_i), ``"difference"`` (p_j − p_i) or ``"cmps"`` ((p_i + p_j) − (p̂_i + p̂_j), which vanishes for
+            linear fields; see ``jcmps.operators.gradient``).
+        gc: gradient correction matrix C_i (Khayyer & Gotoh 2011).
+        gc_det_min: GC falls back to the uncorrected gradient where det of the moment matrix, relative to its
+            lattice value 1/d², is below this.
+        collision: pairwise collision impulse for r < collision_distance · l0.
+        restitution: coefficient of restitution of the collision model.
+        clip_negative_pressure: set negative pressures to zero after the solve (single-phase liquid practice).
+        re_n: radius of the number density, free-surface test and gradient, in units of l0.
+        re_ppe: radius of the HS source, Laplacians and PPE, in units of l0.
+        surface_beta: free surface where n_i < β n0 ...
+        surface_count_beta: ... and the neighbour count is below this fraction of the lattice count.
+        multiphase: compile the variable-density and gas terms (see the multiphase PPE).
+    """
+
+    source: Literal["hs", "standard"] = "hs"
+    relaxation: float = 0.2
+    laplacian: Literal["hl", "standard"] = "hl"
+    hl_normalisation: Literal["lattice", "published"] = "lattice"
+    ecs: bool = True
+    gradient: Literal["standard", "symmetric", "difference", "cmps"] = "standard"
+    gc: bool = True
+    gc_det_min: float = 0.3
+    collision: bool = True
+    collision_distance: float = 0.5
+    restitution: float = 0.2
+    clip_negative_pressure: bool = True
+    re_n: float = 2.1
+    re_ppe: float = 3.1
+    surface_beta: float = 0.97
+    surface_count_beta: float = 0.85
+    multiphase: bool = False
+
+    def validate(self) -> None:
+        _check_choice("scheme.source", self.source, ("hs", "standard"))
+        _check_choice("scheme.laplacian", self.laplacian, ("hl", "standard"))
+        _check_choice("scheme.hl_normalisation", self.hl_normalisation, ("lattice", "published"))
+        _check_choice("scheme.gradient", self.gradient, ("standard", "symmetric", "difference", "cmps"))
+        _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
+        _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)
+        _check_range("scheme.re_ppe", self.re_ppe, 1.0, 6.0, low_open=True)
+        _check_range("scheme.surface_beta", self.surface_beta, 0.0, 1.0)
+        _check_range("scheme.surface_count_beta", self.surface_count_beta, 0.0, 1.0)
+        _check_range("scheme.gc_det_min", self.gc_det_min, 0.0, 1.0)
+        _check_range("scheme.collision_distance", self.collision_distance, 0.0, 1.0)
+        _check_range("scheme.restitution", self.restitution, 0.0, 1.0)
+
+    @classmethod
+    def standard_mps(cls, **overrides: Any) -> Scheme:
+        """Classic MPS (Koshizuka & Oka): standard source, Laplacian and gradient, no ECS or GC."""
+        base = dict(source="standard", laplacian="standard", ecs=False, gradient="standard", gc=False)
+        base.update(overrides)
+        return cls(**base)
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Pressure Poisson solve (static).
+
+    Attributes:
+        method: ``"cg"`` (the system is symmetric positive definite) or ``"gmres"``.
+        tol: relative residual target ‖b − A x‖_∞ ≤ tol ‖b‖_∞ of the diagonally scaled system.
+        max_iters: iteration cap per solve.
+        warm_start: start from the previous step's pressure.
+        stop_on_failure: stop the run when a solve does not reach ``tol`` (otherwise it is reported).
+    """
+
+    method: Literal["cg", "gmres"] = "cg"
+    tol: float = 1e-8
+    max_iters: int = 2000
+    warm_start: bool = True
+    stop_on_failure: bool = True
+
+    def validate(self) -> None:
+        _check_choice("solver.method", self.method, ("cg", "gmres"))
+        _check_range("solver.tol", self.tol, 0.0, 1.0, low_open=True)
+        _check_range("solver.max_iters", self.max_iters, 1, 10**7)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Time stepping and output (static).
+
+    Attributes:
+        t_end: simulated time [s].
+        dt: fixed time step [s]; 0 means "from the Courant number".
+        courant: Δt = courant · l0 / u_ref when dt is 0.
+        max_courant: a Δt with u_ref Δt / l0 above this is refused before the run starts.
+        chunk_steps: steps per compiled ``lax.scan`` chunk (output happens between chunks).
+        output_interval: simulated time between particle snapshots [s]; 0 writes only the first and last.
+        progress: show a progress bar.
+    """
+
+    t_end: float = 1.0
+    dt: float = 0.0
+    courant: float = 0.1
+    max_courant: float = 0.5
+    chunk_steps: int = 100
+    output_interval: float = 0.05
+    progress: bool = True
+
+    def validate(self) -> None:
+        _check_range("run.t_end", self.t_end, 0.0, 1e6, low_open=True)
+        _check_range("run.dt", self.dt, 0.0, 10.0)
+        _check_range("run.courant", self.courant, 0.0, 10.0, low_open=True)
+        _check_range("run.max_courant", self.max_courant, 0.0, 10.0, low_open=True)
+        _check_range("run.chunk_steps", self.chunk_steps, 1, 10**6)
+        _check_range("run.output_interval", self.output_interval, 0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A fluid phase: reference density ρ0 [kg/m³], kinematic viscosity ν [m²/s], sound speed Cs [m/s].
+
+    ``cs = inf`` makes the phase incompressible (κ = 1/(ρ Cs²) = 0).
+    """
+
+    name: str = "water"
+    rho: float = 1000.0
+    nu: float = 1.0e-6
+    cs: float = 1500.0
+
+    def validate(self, where: str = "phase") -> None:
+        _check_range(f"{where}.rho", self.rho, 0.0, 1e5, low_open=True)
+        _check_range(f"{where}.nu", self.nu, 0.0, 1e3)
+        if not (self.cs > 0):
+            raise ConfigError(f"{where}.cs must be a positive sound speed [m/s] (or inf for incompressible), got {self.cs!r}")
+
+
+WATER = Phase("water", 1000.0, 1.0e-6, 1500.0)
+AIR = Phase("air", 1.2, 1.5e-5, 340.0)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Reading dataclasses from TOML tables
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _check_choice(name: str, value: Any, choices: tuple) -> None:
+    if value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    if value < low or value > high or (low_open and value == low):
+        bracket = "(" if low_open else "["
+        raise ConfigError(f"{name} must be in {bracket}{low:g}, {high:g}], got {value!r}")
+
+
+def coerce(name: str, value: Any, annotation: Any) -> Any:
+    """Convert a TOML (or ``--set``) value to the type a dataclass field declares, or raise ConfigError."""
+    origin = typing.get_origin(annotation)
+    if origin is Literal:
+        if value not in typing.get_args(annotation):
+            choices = ", ".join(map(repr, typing.get_args(annotation)))
+            raise ConfigError(f"{name} must be one of {choices}, got {value!r}")
+        return value
+    if annotation is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        raise ConfigError(f"{name} must be true or false, got {value!r}")
+    if annotation is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"{name} must be an integer, got {value!r}")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if annotation is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"{name} must be a number, got {value!r}")
+        if isinstance(value, (int, float)):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    if annotation is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{name} must be a string, got {value!r}")
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{name} must be a list, got {value!r}")
+        (item,) = set(typing.get_args(annotation)) - {Ellipsis}
+        return tuple(coerce(f"{name}[{k}]", v, item) for k, v in enumerate(value))
+    raise ConfigError(f"{name}: unsupported type {annotation!r}")
+
+
+def from_table(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
+    """Build dataclass ``cls`` from a TOML table, starting from ``base`` (or the defaults)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{where}] must be a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in table.items():
+        if key not in names:
+            raise ConfigError(f"unknown key {where}.{key}; known keys: {', '.join(sorted(names))}")
+        values[key] = coerce(f"{where}.{key}", value, hints[key])
+    obj = dataclasses.replace(base, **values) if base is not None else cls(**values)
+    return obj
+
+
+def as_table(obj: Any) -> dict[str, Any]:
+    """A dataclass as a plain dict (for TOML output)."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+__all__ = [
+    "AIR",
+    "WATER",
+    "ConfigError",
+    "Phase",
+    "RunOptions",
+    "Scheme",
+    "SolverOptions",
+    "as_table",
+    "coerce",
+    "from_table",
+]

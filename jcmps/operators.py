@@ -1,0 +1,174 @@
+"""MPS particle operators as pure functions over a dense neighbour list.
+
+Notation: r_ij = r_j − r_i, r = |r_ij|, φ_ij = φ_j − φ_i, d = 2, w = re/r − 1 (0 < r < re).
+Every operator takes ``Pairs`` (the neighbour geometry of one step) and a radius ``re`` in metres; neighbours
+beyond ``re`` are masked out, so one list built at the largest radius serves all operators. ``include`` masks
+select which neighbour kinds a sum runs over (e.g. the PPE Laplacian skips dummy particles).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .kernels import weight
+
+DIM = 2
+
+
+class Pairs(NamedTuple):
+    """Geometry of every (i, j) entry of the neighbour list.
+
+    Attributes:
+        j: (N, K) neighbour index (sentinel entries clipped to 0; use ``valid``).
+        valid: (N, K) the entry is a real neighbour.
+        dx, dy: (N, K) components of r_ij = r_j − r_i.
+        r: (N, K) |r_ij|, 1 where invalid (so 1/r is finite and gradients stay finite).
+    """
+
+    j: jax.Array
+    valid: jax.Array
+    dx: jax.Array
+    dy: jax.Array
+    r: jax.Array
+
+
+def pair_geometry(pos, idx) -> Pairs:
+    """Differentiable pair geometry from positions (2, N) and the neighbour indices (N, K) with sentinel N."""
+    n = pos.shape[1]
+    valid = idx < n
+    j = jnp.where(valid, idx, 0)
+    dx = jnp.where(valid, pos[0][j] - pos[0][:, None], 0.0)
+    dy = jnp.where(valid, pos[1][j] - pos[1][:, None], 0.0)
+    r2 = dx * dx + dy * dy
+    # Double `where`: the sqrt never sees 0, so d r / d pos is finite on padded entries.
+    safe = valid & (r2 > 0)
+    r = jnp.where(safe, jnp.sqrt(jnp.where(safe, r2, 1.0)), 1.0)
+    return Pairs(j=j, valid=safe, dx=dx, dy=dy, r=r)
+
+
+def within(pairs: Pairs, re: float, include=None):
+    """(N, K) mask: real neighbours closer than ``re`` whose kind is in ``include`` ((N,) bool, per particle)."""
+    m = pairs.valid & (pairs.r < re)
+    if include is not None:
+        m = m & include[pairs.j]
+    return m
+
+
+def pair_weights(pairs: Pairs, re: float, include=None):
+    """w_ij = re/r − 1 on ``within(pairs, re, include)``, else 0."""
+    return jnp.where(within(pairs, re, include), weight(pairs.r, re), 0.0)
+
+
+def number_density(pairs: Pairs, re: float, include=None):
+    """n_i = Σ_j w(r_ij)."""
+    return jnp.sum(pair_weights(pairs, re, include), axis=1)
+
+
+def neighbor_count(pairs: Pairs, re: float, include=None):
+    """Number of neighbours within ``re``."""
+    return jnp.sum(within(pairs, re, include), axis=1)
+
+
+def dndt_hs(pairs: Pairs, vel, re: float, include=None):
+    """HS source: (Dn/Dt)_i = −Σ_j (re / r³)(r_ij · u_ij), the exact time derivative of n_i = Σ_j w(r_ij)."""
+    m = within(pairs, re, include)
+    du = jnp.where(m, vel[0][pairs.j] - vel[0][:, None], 0.0)
+    dv = jnp.where(m, vel[1][pairs.j] - vel[1][:, None], 0.0)
+    rdotu = pairs.dx * du + pairs.dy * dv
+    return -jnp.sum(jnp.where(m, re / pairs.r**3 * rdotu, 0.0), axis=1)
+
+
+def laplacian_standard(phi, pairs: Pairs, re: float, n0: float, lam: float, include=None):
+    """⟨∇²φ⟩_i = (2d / (λ n0)) Σ_j φ_ij w_ij  (λ in m²)."""
+    w = pair_weights(pairs, re, include)
+    return (2 * DIM / (lam * n0)) * jnp.sum(w * (phi[pairs.j] - phi[:, None]), axis=1)
+
+
+def hl_weights(pairs: Pairs, re: float, n0: float, scale: float, include=None):
+    """HL coefficients (scale / n0)(5 − d) re / r³ on the masked pairs."""
+    m = within(pairs, re, include)
+    return jnp.where(m, (scale / n0) * (5 - DIM) * re / pairs.r**3, 0.0)
+
+
+def laplacian_hl(phi, pairs: Pairs, re: float, n0: float, scale: float = 1.0, include=None):
+    """⟨∇²φ⟩_i = (s / n0) Σ_j φ_ij (5 − d) re / r_ij³ (Khayyer & Gotoh 2010; s = 1 is the published form)."""
+    a = hl_weights(pairs, re, n0, scale, include)
+    return jnp.sum(a * (phi[pairs.j] - phi[:, None]), axis=1)
+
+
+def gc_matrix(pairs: Pairs, re: float, n0: float, include=None, det_min: float = 0.3):
+    """Gradient-correction matrix C_i = [(1/n0) Σ_j w_ij r_ij ⊗ r_ij / r²]⁻¹ (Khayyer & Gotoh 2011).
+
+    Returns (C, ok): C as (N, 2, 2) and a mask of particles whose moment matrix is well conditioned
+    (det ≥ det_min / d², d² being 1/det on a full lattice). Elsewhere C = d I, the uncorrected gradient.
+    """
+    w = pair_weights(pairs, re, include) / n0
+    ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
+    mxx = jnp.sum(w * ex * ex, axis=1)
+    mxy = jnp.sum(w * ex * ey, axis=1)
+    myy = jnp.sum(w * ey * ey, axis=1)
+    det = mxx * myy - mxy * mxy
+    ok = det > det_min / DIM**2
+    safe_det = jnp.where(ok, det, 1.0)
+    cxx = jnp.where(ok, myy / safe_det, DIM)
+    cyy = jnp.where(ok, mxx / safe_det, DIM)
+    cxy = jnp.where(ok, -mxy / safe_det, 0.0)
+    c = jnp.stack([jnp.stack([cxx, cxy], -1), jnp.stack([cxy, cyy], -1)], -2)
+    return c, ok
+
+
+def neighborhood_min(phi, pairs: Pairs, re: float, include=None):
+    """φ̂_i = min(φ_i, min_j φ_j) over the neighbours within ``re``."""
+    m = within(pairs, re, include)
+    return jnp.minimum(phi, jnp.min(jnp.where(m, phi[pairs.j], jnp.inf), axis=1))
+
+
+def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", include=None, corr=None):
+    """Particle gradient ⟨∇φ⟩_i.
+
+    Uncorrected: (d/n0) Σ_j Φ_ij r_ij w_ij / r², corrected (GC): (1/n0) Σ_j Φ_ij w_ij C_i r_ij / r², with
+        ``form="standard"``:   Φ_ij = φ_j − φ̂_i          (Koshizuka et al. 1998; repulsive)
+        ``form="symmetric"``:  Φ_ij = φ_i + φ_j          (antisymmetric pair force: conserves momentum)
+        ``form="difference"``: Φ_ij = φ_j − φ_i          (exact for linear φ with GC)
+        ``form="cmps"``:       Φ_ij = (φ_i + φ_j) − (φ̂_i + φ̂_j)  (the CMPS form as usually written)
+
+    Note on ``"cmps"``: with φ̂ the per-particle neighbourhood minimum, φ_k − φ̂_k is the same constant for every
+    particle of a linear field, so Σ_j Φ_ij r_ij w_ij / r² vanishes on any symmetric stencil: this form returns a
+    zero gradient for a hydrostatic pressure (tests/test_operators.py shows it). It is kept only to make that
+    visible; ``"symmetric"`` is the momentum-conserving form jcmps uses.
+    Returns (2, N).
+    """
+    m = within(pairs, re, include)
+    phij = phi[pairs.j]
+    if form == "difference":
+        big = phij - phi[:, None]
+    elif form == "symmetric":
+        big = phij + phi[:, None]
+    else:
+        hat = neighborhood_min(phi, pairs, re, include)
+        if form == "standard":
+            big = phij - hat[:, None]
+        elif form == "cmps":
+            big = (phi[:, None] + phij) - (hat[:, None] + hat[pairs.j])
+        else:
+            raise ValueError(f"unknown gradient form {form!r}")
+    w = jnp.where(m, weight(pairs.r, re), 0.0)
+    f = big * w / pairs.r**2
+    gx = jnp.sum(f * pairs.dx, axis=1) / n0
+    gy = jnp.sum(f * pairs.dy, axis=1) / n0
+    if corr is None:
+        return jnp.stack([DIM * gx, DIM * gy])
+    return jnp.stack(
+        [corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy]
+    )
+
+
+def asymmetry(pairs: Pairs, re: float, n0: float, include=None):
+    """|(1/n0) Σ_j w_ij r_ij / r| — zero for a full, symmetric neighbourhood; large at a free surface."""
+    w = pair_weights(pairs, re, include) / n0
+    ax = jnp.sum(w * pairs.dx / pairs.r, axis=1)
+    ay = jnp.sum(w * pairs.dy / pairs.r, axis=1)
+    return jnp.sqrt(ax * ax + ay * ay)

@@ -1,0 +1,64 @@
+"""Lattice geometry: fluid blocks and tanks made of one wall layer and dummy layers.
+
+Coordinates put the tank's inner faces at x = 0, x = W and y = 0. Particles sit at the centres of lattice cells,
+(i + ½) l0, so a fluid block [x0, x1] × [y0, y1] holds exactly (x1 − x0)(y1 − y0)/l0² particles, the wall layer
+lies half a spacing behind each face and the dummy layers behind it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import ConfigError
+from ..particles import DUMMY, FLUID, WALL
+
+WALL_LAYERS = 1
+DUMMY_LAYERS = 3
+
+
+def cells_along(length: float, l0: float, name: str) -> int:
+    """Number of lattice cells in ``length``; it must be a whole multiple of l0 (to 1e-6)."""
+    n = length / l0
+    if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+        raise ConfigError(f"{name} = {length:g} m must be a positive whole multiple of l0 = {l0:g} m")
+    return int(round(n))
+
+
+def block(x0: float, y0: float, nx: int, ny: int, l0: float) -> np.ndarray:
+    """(2, nx·ny) lattice points (x0 + (i + ½) l0, y0 + (j + ½) l0)."""
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    return np.stack([x0 + (ix.ravel() + 0.5) * l0, y0 + (iy.ravel() + 0.5) * l0])
+
+
+def tank(width: float, height: float, l0: float, closed_top: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and dummy particles of a tank with inner faces x = 0, x = width, y = 0 (and y = height if closed).
+
+    Returns (pos (2, M), kind (M,)): the layer touching the fluid is WALL, the next DUMMY_LAYERS are DUMMY.
+    """
+    nx = cells_along(width, l0, "tank width")
+    ny = cells_along(height, l0, "tank height")
+    layers = WALL_LAYERS + DUMMY_LAYERS
+    top = ny + (layers if closed_top else 0)
+    ix, iy = np.meshgrid(np.arange(-layers, nx + layers), np.arange(-layers, top), indexing="ij")
+    ix, iy = ix.ravel(), iy.ravel()
+    # Distance outside the interior, in layers: 1 for the wall layer, 2.. for the dummies.
+    out_x = np.maximum(-ix, ix - (nx - 1))
+    out_y = np.maximum(-iy, iy - (ny - 1)) if closed_top else -iy
+    layer = np.maximum(np.maximum(out_x, out_y), 0)
+    keep = layer >= 1
+    pos = np.stack([(ix[keep] + 0.5) * l0, (iy[keep] + 0.5) * l0])
+    kind = np.where(layer[keep] <= WALL_LAYERS, WALL, DUMMY).astype(np.int32)
+    return pos, kind
+
+
+def assemble(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenate (pos, kind) parts."""
+    pos = np.concatenate([p for p, _ in parts], axis=1)
+    kind = np.concatenate([k for _, k in parts])
+    return pos, kind
+
+
+def fluid_block(x0: float, y0: float, width: float, height: float, l0: float) -> tuple[np.ndarray, np.ndarray]:
+    """A rectangular block of fluid particles."""
+    pos = block(x0, y0, cells_along(width, l0, "fluid width"), cells_along(height, l0, "fluid height"), l0)
+    return pos, np.full(pos.shape[1], FLUID, np.int32)

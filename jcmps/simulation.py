@@ -1,0 +1,353 @@
+"""Resolve a configuration, build a scene and run it chunk by chunk.
+
+A run configuration has five parts, each a TOML table (all optional but ``scene``)::
+
+    scene = "dam_break"      # a built-in scene name
+    [params]                 # the scene's parameters (``jcmps scenes`` lists them)
+    [scheme]                 # jcmps.config.Scheme
+    [solver]                 # jcmps.config.SolverOptions
+    [run]                    # jcmps.config.RunOptions (defaults depend on the scene)
+
+Overrides ``key=value`` name a table and a key (``scheme.ecs=false``, ``run.t_end=0.5``); a bare key is a scene
+parameter (``l0=0.005``). Values are parsed as TOML (numbers, booleans, lists), else taken as strings.
+
+The host loop runs compiled chunks of ``run.chunk_steps`` steps. After each chunk it checks the neighbour-list
+capacities (an overflow grows them and redoes the chunk from its saved start state, so no neighbour is ever
+dropped), non-finite values, and PPE convergence, then appends the records to the HDF5 file and takes snapshots.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import __version__, neighbors
+from .config import ConfigError, RunOptions, Scheme, SolverOptions, as_table, from_table
+from .io import Writer
+from .particles import FLUID, INACTIVE, Physics, State, make_state
+from . import scenes  # noqa: F401  (registers the built-in scenes)
+from .scenes import base as scene_base
+from .step import Model, StepRecord, run_chunk
+
+TABLES = ("params", "scheme", "solver", "run")
+
+
+class SimulationError(RuntimeError):
+    """A run that stopped for a numerical reason (blow-up, PPE failure); the output keeps the last good chunk."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A fully resolved configuration."""
+
+    scene: str
+    params: Any
+    scheme: Scheme
+    solver: SolverOptions
+    run: RunOptions
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scene": self.scene, "params": as_table(self.params), "scheme": as_table(self.scheme),
+                "solver": as_table(self.solver), "run": as_table(self.run)}
+
+    def to_toml(self) -> str:
+        return dumps_toml(self.to_dict())
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def dumps_toml(d: dict[str, Any]) -> str:
+    """Write a dict of scalars and one level of tables as TOML."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{k}]")
+            lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+    return "\n".join(lines) + "\n"
+
+
+def parse_override(item: str) -> tuple[str, str, Any]:
+    """``"scheme.ecs=false"`` → ("scheme", "ecs", False); a bare key goes to ``params``."""
+    if "=" not in item:
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    key, raw = item.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    table, _, name = key.rpartition(".")
+    table = table or "params"
+    if table not in TABLES:
+        raise ConfigError(f"unknown table {table!r} in --set {item!r}; tables: {', '.join(TABLES)}")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return table, name, value
+
+
+def load_config(source: str | Path | dict[str, Any], overrides: list[str] | dict[str, Any] | None = None) -> RunConfig:
+    """Resolve a scene name, a TOML file path or a dict, plus overrides, into a validated ``RunConfig``."""
+    if isinstance(source, dict):
+        doc = dict(source)
+    elif isinstance(source, Path) or str(source).endswith(".toml"):
+        path = Path(source)
+        if not path.exists():
+            raise ConfigError(f"scene file {str(path)!r} does not exist")
+        try:
+            doc = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{path}: invalid TOML: {e}") from None
+    else:
+        doc = {"scene": str(source)}
+    for key in doc:
+        if key not in ("scene",) + TABLES:
+            raise ConfigError(f"unknown top-level key {key!r}; expected scene, {', '.join(TABLES)}")
+    if "scene" not in doc:
+        raise ConfigError("the configuration names no scene (scene = \"...\")")
+    if not isinstance(doc["scene"], str):
+        raise ConfigError(f"scene must be a string, got {doc['scene']!r}")
+    tables = {t: dict(doc.get(t, {})) if isinstance(doc.get(t, {}), dict) else doc[t] for t in TABLES}
+    if isinstance(overrides, dict):
+        overrides = [f"{k}={_toml_value(v)}" for k, v in overrides.items()]
+    for item in overrides or []:
+        t, k, v = parse_override(item)
+        if not isinstance(tables[t], dict):
+            raise ConfigError(f"[{t}] must be a table")
+        tables[t][k] = v
+    spec = scene_base.get(doc["scene"])
+    cfg = RunConfig(
+        scene=spec.name,
+        params=from_table(spec.params, tables["params"], "params"),
+        scheme=from_table(Scheme, tables["scheme"], "scheme"),
+        solver=from_table(SolverOptions, tables["solver"], "solver"),
+        run=from_table(RunOptions, tables["run"], "run", base=spec.run),
+    )
+    cfg.scheme.validate()
+    cfg.solver.validate()
+    cfg.run.validate()
+    return cfg
+
+
+@dataclass
+class Result:
+    """A finished (or stopped) run: step records, final state and where the output went."""
+
+    config: RunConfig
+    records: StepRecord  # NumPy arrays with a leading step axis
+    state: State
+    probe_names: list[str]
+    dt: float
+    wall_s: float
+    path: Path | None
+    status: str
+    message: str = ""
+
+    def probe(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, pressure) of a probe."""
+        return self.records.time, self.records.probes[:, self.probe_names.index(name)]
+
+    def summary(self) -> dict[str, Any]:
+        r = self.records
+        return {
+            "scene": self.config.scene,
+            "status": self.status,
+            "steps": int(len(r.time)),
+            "t_end": float(r.time[-1]) if len(r.time) else 0.0,
+            "dt": self.dt,
+            "n_fluid": int(r.n_fluid[-1]) if len(r.time) else 0,
+            "cg_iters_mean": float(np.mean(r.cg_iters)) if len(r.time) else 0.0,
+            "residual_max": float(np.max(r.residual)) if len(r.time) else 0.0,
+            "wall_s": round(self.wall_s, 3),
+            "ms_per_step": round(1e3 * self.wall_s / max(len(r.time), 1), 3),
+            "probe_peaks_pa": {n: float(np.max(r.probes[:, k])) for k, n in enumerate(self.probe_names)}
+            if len(r.time) else {},
+            "output": str(self.path) if self.path else None,
+        }
+
+
+class Simulation:
+    """A scene built from a ``RunConfig``: initial state, traced physics and the static model."""
+
+    def __init__(self, config: RunConfig, capacity: int | None = None):
+        self.config = config
+        spec = scene_base.get(config.scene)
+        self.setup = spec.build(config.params)
+        s = self.setup
+        self.dt = self._time_step()
+        re_max = max(config.scheme.re_n, config.scheme.re_ppe) * s.l0
+        grid = neighbors.make_grid(s.lower, s.upper, re_max, s.l0, re_max)
+        self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes)
+        outside = ~np.asarray(neighbors.inside(jnp.asarray(s.pos), grid))
+        if outside.any():
+            raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
+        self.state = make_state(s.pos, s.kind, s.phase, s.vel, capacity)
+        self.physics = Physics(
+            rho=jnp.array([ph.rho for ph in s.phases]),
+            nu=jnp.array([ph.nu for ph in s.phases]),
+            cs=jnp.array([ph.cs for ph in s.phases]),
+            gravity=jnp.array(s.gravity, dtype=float),
+            dt=jnp.asarray(self.dt),
+        )
+
+    def _time_step(self) -> float:
+        s, run = self.setup, self.config.run
+        dt = run.dt if run.dt > 0 else run.courant * s.l0 / s.u_ref
+        courant = s.u_ref * dt / s.l0
+        if courant > run.max_courant:
+            raise ConfigError(
+                f"run.dt = {dt:g} s gives a Courant number u_ref dt / l0 = {courant:.3g} (u_ref = {s.u_ref:.3g} m/s),"
+                f" above run.max_courant = {run.max_courant}; use dt <= {run.max_courant * s.l0 / s.u_ref:.3g} s"
+            )
+        nu_max = max(ph.nu for ph in s.phases)
+        if nu_max > 0 and dt > 0.1 * s.l0**2 / nu_max:
+            raise ConfigError(
+                f"run.dt = {dt:g} s exceeds the viscous limit 0.1 l0^2 / nu = {0.1 * s.l0**2 / nu_max:.3g} s"
+            )
+        return float(dt)
+
+    @property
+    def n_particles(self) -> int:
+        return int(np.sum(np.asarray(self.state.kind) != INACTIVE))
+
+    @property
+    def n_fluid(self) -> int:
+        return int(np.sum(np.asarray(self.state.kind) == FLUID))
+
+    def limits(self) -> dict[str, float]:
+        """The time-step limits of this run: Courant number and the viscous ratio Δt ν / l0²."""
+        s = self.setup
+        nu_max = max(ph.nu for ph in s.phases)
+        return {"dt": self.dt, "courant": s.u_ref * self.dt / s.l0, "viscous": self.dt * nu_max / s.l0**2}
+
+    def run(self, out: str | Path | None = None, progress: bool | None = None, t_end: float | None = None) -> Result:
+        """Run to ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if given."""
+        cfg = self.config
+        t_end = cfg.run.t_end if t_end is None else t_end
+        n_total = max(1, math.ceil(t_end / self.dt - 1e-9))
+        chunk = min(cfg.run.chunk_steps, n_total)
+        n_chunks = math.ceil(n_total / chunk)
+        if cfg.run.output_interval > 0:
+            snap_every = max(1, round(cfg.run.output_interval / (chunk * self.dt)))
+        else:
+            snap_every = n_chunks
+        show = cfg.run.progress if progress is None else progress
+        names = [p.name for p in self.setup.probes]
+        writer = None
+        if out is not None:
+            writer = Writer(
+                out,
+                {"config": cfg.to_toml(), "version": __version__, "scene": cfg.scene, "dt": self.dt,
+                 "l0": self.setup.l0, "n_particles": self.n_particles, "n_fluid": self.n_fluid},
+                names,
+                self.state.capacity,
+            )
+            writer.snapshot(self.state)
+        bar = None
+        if show:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n_chunks * chunk, unit="step", desc=cfg.scene, leave=False)
+        records: list[StepRecord] = []
+        state, status, message = self.state, "complete", ""
+        t0 = time.perf_counter()
+        try:
+            for c in range(n_chunks):
+                new_state, rec = self._chunk(state, chunk)
+                bad = _first_bad_step(rec, cfg.solver)
+                if bad is not None:
+                    step_no, why = bad
+                    status, message = "failed", f"step {int(state.step) + step_no + 1}: {why}"
+                    good = jax.tree.map(lambda a: a[:step_no], rec)
+                    records.append(good)
+                    if writer:
+                        writer.append_records(good)
+                    break
+                records.append(rec)
+                state = new_state
+                if writer:
+                    writer.append_records(rec)
+                    if (c + 1) % snap_every == 0 or c == n_chunks - 1:
+                        writer.snapshot(state)
+                if bar:
+                    bar.update(chunk)
+                    bar.set_postfix(t=f"{float(state.time):.4f}s", cg=int(np.mean(rec.cg_iters)))
+        finally:
+            if bar:
+                bar.close()
+            wall = time.perf_counter() - t0
+            if writer:
+                writer.close(status if status != "complete" or records else "failed",
+                             steps=int(state.step), wall_s=wall, message=message)
+        self.state = state
+        stacked = jax.tree.map(lambda *a: np.concatenate(a), *records) if records else None
+        result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message)
+        if status == "failed":
+            raise SimulationError(message, result)
+        return result
+
+    def _chunk(self, state: State, n: int) -> tuple[State, StepRecord]:
+        """One compiled chunk; on a neighbour-capacity overflow, grow the capacity and redo it."""
+        while True:
+            new_state, rec = run_chunk(state, self.physics, self.model, n)
+            rec = jax.device_get(rec)
+            if not (rec.cell_overflow.any() or rec.list_overflow.any()):
+                return new_state, rec
+            g = self.model.grid
+            cells = max(g.cell_capacity, int(math.ceil(1.25 * int(rec.max_cell_count.max()))))
+            width = max(g.max_neighbors, int(math.ceil(1.25 * int(rec.max_neighbors.max()))))
+            if rec.cell_overflow.any():
+                cells = max(cells, g.cell_capacity + 4)
+            if rec.list_overflow.any():
+                width = max(width, g.max_neighbors + 4)
+            self.model = self.model.with_grid(g.with_capacity(cells, width))
+
+
+def _first_bad_step(rec: StepRecord, solver: SolverOptions) -> tuple[int, str] | None:
+    """The first step of a chunk that is non-finite or whose PPE failed (when the solver stops on failure)."""
+    bad_finite = ~np.asarray(rec.finite)
+    bad_ppe = ~np.asarray(rec.converged) if solver.stop_on_failure else np.zeros_like(bad_finite)
+    bad = bad_finite | bad_ppe
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    if bad_finite[k]:
+        return k, "non-finite pressure or positions (blow-up)"
+    return k, (f"the PPE did not converge (relative residual {float(rec.residual[k]):.3g} after "
+               f"{int(rec.cg_iters[k])} iterations, tolerance {solver.tol:g})")
+
+
+def run(scene: str | Path | dict[str, Any], out: str | Path | None = None, progress: bool | None = None,
+        overrides: list[str] | dict[str, Any] | None = None, **params: Any) -> Result:
+    """Load, build and run a scene in one call.
+
+    ``jcmps.run("dam_break", l0=0.005, overrides={"scheme.ecs": False, "run.t_end": 0.5})``: keyword arguments
+    are scene parameters, ``overrides`` takes dotted keys of any table.
+    """
+    items = dict(overrides or {}) if not isinstance(overrides, list) else {}
+    items.update(params)
+    extra = overrides if isinstance(overrides, list) else []
+    cfg = load_config(scene, extra + [f"{k}={_toml_value(v)}" for k, v in items.items()])
+    return Simulation(cfg).run(out=out, progress=progress)
+
+
+__all__ = ["Result", "RunConfig", "Simulation", "SimulationError", "load_config", "run"]

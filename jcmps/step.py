@@ -1,0 +1,226 @@
+"""One semi-implicit MPS time step and the compiled chunk of steps.
+
+Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh):
+
+1. body force:        u' = u^k + Δt g                                  (fluid)
+2. geometry:          r* = r^k + Δt u'; neighbour list and pair geometry at r*
+3. viscosity:         u* = u' + Δt ν ⟨∇²u^k⟩                           (standard Laplacian, no-slip walls)
+4. source:            S = (1/n0)(Dn/Dt)*[u*] + ECS[n*, (Dn/Dt)[u^k]]   (or the standard γ(n* − n0)/(n0 Δt))
+5. PPE:               −⟨∇·((1/ρ)∇p)⟩ + κ p/Δt² = S/Δt + κ p^k/Δt²,  p = 0 on the free surface
+6. projection:        u^{k+1} = u* − (Δt/ρ)⟨∇p^{k+1}⟩                  (standard or symmetric gradient, optional GC);
+                      dummy particles enter the gradient with the pressure of their wall particle extrapolated
+                      hydrostatically, p_d = p_w + ρ g·(r_d − r_w), so a wall's stencil is as full as the interior's
+7. collision (opt.):  pairwise impulse for approaching pairs closer than 0.5 l0
+8. position:          r^{k+1} = r^k + Δt u^{k+1}; fluid leaving the domain is deactivated and counted
+
+All operators of one step are evaluated on the predicted geometry r*, so one neighbour list serves the step.
+Wall and dummy particles move with their prescribed velocity (zero for a fixed tank).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import neighbors, operators as ops, ppe
+from .config import Scheme, SolverOptions
+from .kernels import hl_lattice_scale, lattice_constants
+from .particles import DUMMY, FLUID, INACTIVE, WALL, Physics, State
+from .probes import Probe, probe_pressures, surge_front
+
+
+@dataclass(frozen=True)
+class Model:
+    """Everything static about a run: scheme, solver, grid, l0 and probes (hashable: a jit static argument)."""
+
+    scheme: Scheme
+    solver: SolverOptions
+    grid: neighbors.CellGrid
+    l0: float
+    probes: tuple[Probe, ...] = ()
+    # Derived lattice constants (filled in __post_init__).
+    n0_n: float = field(init=False)
+    count0_n: int = field(init=False)
+    n0_ppe: float = field(init=False)
+    lam_ppe: float = field(init=False)
+    hl_scale: float = field(init=False)
+
+    def __post_init__(self):
+        cn = lattice_constants(self.scheme.re_n)
+        cp = lattice_constants(self.scheme.re_ppe)
+        object.__setattr__(self, "n0_n", cn.n0)
+        object.__setattr__(self, "count0_n", cn.count)
+        object.__setattr__(self, "n0_ppe", cp.n0)
+        object.__setattr__(self, "lam_ppe", cp.lam)
+        scale = hl_lattice_scale(self.scheme.re_ppe) if self.scheme.hl_normalisation == "lattice" else 1.0
+        object.__setattr__(self, "hl_scale", scale)
+
+    @property
+    def re_n(self) -> float:
+        return self.scheme.re_n * self.l0
+
+    @property
+    def re_ppe(self) -> float:
+        return self.scheme.re_ppe * self.l0
+
+    @property
+    def re_max(self) -> float:
+        return max(self.re_n, self.re_ppe)
+
+    def with_grid(self, grid: neighbors.CellGrid) -> Model:
+        return Model(self.scheme, self.solver, grid, self.l0, self.probes)
+
+
+class StepRecord(NamedTuple):
+    """What one step reports (stacked over a chunk by ``lax.scan``)."""
+
+    time: jax.Array
+    probes: jax.Array  # (n_probes,)
+    front: jax.Array
+    cg_iters: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    n_fluid: jax.Array
+    mean_n_ratio: jax.Array  # mean n_i / n0 over interior fluid particles
+    max_speed: jax.Array
+    finite: jax.Array
+    cell_overflow: jax.Array
+    list_overflow: jax.Array
+    max_cell_count: jax.Array
+    max_neighbors: jax.Array
+
+
+def _collide(vel, pairs: ops.Pairs, fluid, solid, distance, restitution):
+    """Pairwise collision: for approaching pairs with r < distance, remove (1 + e)/2 of the normal approach speed
+    (equal masses), or (1 + e) of it against a wall/dummy (infinite mass). All pairs act at once (gather only)."""
+    m = pairs.valid & (pairs.r < distance) & fluid[:, None] & (fluid | solid)[pairs.j]
+    ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
+    du = vel[0][pairs.j] - vel[0][:, None]
+    dv = vel[1][pairs.j] - vel[1][:, None]
+    approach = du * ex + dv * ey  # < 0 when approaching
+    share = jnp.where(solid[pairs.j], 1.0 + restitution, 0.5 * (1.0 + restitution))
+    imp = jnp.where(m & (approach < 0), share * approach, 0.0)
+    return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
+
+
+def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
+    """Advance ``state`` by one time step Δt = ``phys.dt``."""
+    sch = model.scheme
+    kind, phase = state.kind, state.phase
+    fluid = kind == FLUID
+    active = kind != INACTIVE
+    member = fluid | (kind == WALL)  # particles that carry a pressure
+    solid = (kind == WALL) | (kind == DUMMY)
+    dt = phys.dt
+    vel, pos = state.vel, state.pos
+
+    # 1-2. body force, predicted geometry, neighbours
+    vel_pred = jnp.where(fluid, vel + dt * phys.gravity[:, None], vel)
+    pos_star = pos + dt * vel_pred
+    nl = neighbors.build(pos_star, active, model.grid, model.re_max)
+    pairs = ops.pair_geometry(pos_star, nl.idx)
+
+    # 3. viscosity (standard Laplacian over fluid and wall neighbours: no-slip walls)
+    nu = phys.nu[phase]
+    lap_u = jnp.stack(
+        [ops.laplacian_standard(vel[c], pairs, model.re_ppe, model.n0_ppe, model.lam_ppe * model.l0**2, member)
+         for c in range(2)]
+    )
+    vel_star = jnp.where(fluid, vel_pred + dt * nu * lap_u, vel_pred)
+
+    # 4. free surface and source
+    n_small = ops.number_density(pairs, model.re_n, active)
+    count = ops.neighbor_count(pairs, model.re_n, active)
+    surface = member & (n_small < sch.surface_beta * model.n0_n) & (count < sch.surface_count_beta * model.count0_n)
+    n_ppe = ops.number_density(pairs, model.re_ppe, active)
+    if sch.source == "hs":
+        dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
+        dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
+        source = ppe.source_hs(dndt_star, n_ppe, dndt_now, model.n0_ppe, dt, sch.ecs)
+    else:
+        source = ppe.source_standard(n_ppe, model.n0_ppe, dt, sch.relaxation)
+
+    # 5. pressure Poisson equation
+    if sch.laplacian == "hl":
+        lap_w = ops.hl_weights(pairs, model.re_ppe, model.n0_ppe, model.hl_scale, member)
+    else:
+        lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
+            pairs, model.re_ppe, member
+        )
+    rho = phys.rho[phase]
+    kappa = jnp.where(member, 1.0 / (rho * phys.cs[phase] ** 2), 0.0)
+    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt)
+    sol = ppe.solve(system, pairs.j, state.p, model.solver)
+    p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
+
+    # 6. projection
+    dummy = kind == DUMMY
+    anchor = state.anchor
+    p_ext = jnp.where(
+        dummy, p[anchor] + rho[anchor] * (phys.gravity @ (pos_star - pos_star[:, anchor])), p
+    )
+    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
+    grad_p = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr)
+    vel_new = jnp.where(fluid, vel_star - dt * grad_p / rho, vel)
+
+    # 7. collision
+    if sch.collision:
+        vel_new = jnp.where(
+            fluid,
+            _collide(vel_new, pairs, fluid, solid, sch.collision_distance * model.l0, sch.restitution),
+            vel_new,
+        )
+
+    # 8. positions; fluid that leaves the domain is deactivated and counted
+    pos_new = pos + dt * vel_new
+    left = fluid & ~neighbors.inside(pos_new, model.grid)
+    kind_new = jnp.where(left, INACTIVE, kind)
+    fluid_new = kind_new == FLUID
+    vel_new = jnp.where(left, 0.0, vel_new)
+    p = jnp.where(kind_new == INACTIVE, 0.0, p)
+
+    new = State(
+        pos=pos_new,
+        vel=vel_new,
+        p=p,
+        kind=kind_new,
+        phase=phase,
+        time=state.time + dt,
+        step=state.step + 1,
+        n_left=state.n_left + jnp.sum(left).astype(jnp.int32),
+        anchor=anchor,
+    )
+    interior = fluid & ~surface
+    n_interior = jnp.sum(interior)
+    speed = jnp.sqrt(jnp.sum(vel_new**2, axis=0))
+    rec = StepRecord(
+        time=new.time,
+        probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
+        front=surge_front(pos_new, fluid_new),
+        cg_iters=sol.iters,
+        residual=sol.residual,
+        converged=sol.converged,
+        n_fluid=jnp.sum(fluid_new).astype(jnp.int32),
+        mean_n_ratio=jnp.sum(jnp.where(interior, n_small, 0.0)) / jnp.maximum(n_interior, 1) / model.n0_n,
+        max_speed=jnp.max(jnp.where(fluid_new, speed, 0.0)),
+        finite=jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_new)),
+        cell_overflow=nl.cell_overflow,
+        list_overflow=nl.list_overflow,
+        max_cell_count=nl.max_cell_count,
+        max_neighbors=nl.max_count,
+    )
+    return new, rec
+
+
+@functools.partial(jax.jit, static_argnames=("model", "n_steps"))
+def run_chunk(state: State, phys: Physics, model: Model, n_steps: int) -> tuple[State, StepRecord]:
+    """``n_steps`` steps in one compiled ``lax.scan``; returns the final state and the stacked step records."""
+
+    def body(s, _):
+        return step(s, phys, model)
+
+    return jax.lax.scan(body, state, None, length=n_steps)
