@@ -56,7 +56,9 @@ class Scheme:
         re_n: radius of the number density, free-surface test and gradient, in units of l0.
         re_ppe: radius of the HS source, Laplacians and PPE, in units of l0.
         surface_beta: free surface where n_i < β n0 ...
-        surface_count_beta: ... and the neighbour count is below this fraction of the lattice count.
+        surface_asymmetry: ... and the neighbourhood is lopsided, |(1/n0) Σ_j w_ij r_ij / r| above this (a flat
+            free surface gives 0.28 at re = 2.1 l0, an interior particle a few hundredths); or, whatever the
+            asymmetry, where n_i < surface_beta_low · n0 (isolated particles).
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
     """
 
@@ -75,7 +77,8 @@ class Scheme:
     re_n: float = 2.1
     re_ppe: float = 3.1
     surface_beta: float = 0.97
-    surface_count_beta: float = 0.85
+    surface_asymmetry: float = 0.1
+    surface_beta_low: float = 0.8
     multiphase: bool = False
 
     def validate(self) -> None:
@@ -87,7 +90,8 @@ class Scheme:
         _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)
         _check_range("scheme.re_ppe", self.re_ppe, 1.0, 6.0, low_open=True)
         _check_range("scheme.surface_beta", self.surface_beta, 0.0, 1.0)
-        _check_range("scheme.surface_count_beta", self.surface_count_beta, 0.0, 1.0)
+        _check_range("scheme.surface_asymmetry", self.surface_asymmetry, 0.0, 1.0)
+        _check_range("scheme.surface_beta_low", self.surface_beta_low, 0.0, 1.0)
         _check_range("scheme.gc_det_min", self.gc_det_min, 0.0, 1.0)
         _check_range("scheme.collision_distance", self.collision_distance, 0.0, 1.0)
         _check_range("scheme.restitution", self.restitution, 0.0, 1.0)

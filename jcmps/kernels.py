@@ -61,8 +61,9 @@ def lattice_constants(re: float, dim: int = 2) -> LatticeConstants:
 def hl_lattice_scale(re: float, dim: int = 2) -> float:
     """Factor s that makes the HL Laplacian s (1/n0) Σ φ_ij (5 − d) re/r³ exact for φ = |r|² on the lattice.
 
-    ∇²|r|² = 2d, so s = 2d n0 / Σ_j (5 − d) re / r_j. In 2D at re = 3.1 this is about 2/3 (the published coefficient
-    over-weights the Laplacian by ~3/2 relative to the HS source).
+    ∇²|r|² = 2d, so s = 2d n0 / Σ_j (5 − d) re / r_j. In 2D the published coefficient over-weights the Laplacian:
+    by 3/2 in the continuum limit, and on the square lattice by 1.857 at re = 3.1 l0 (s = 0.5386) and 2.126 at
+    re = 2.1 l0; the lattice ratio tends to 3/2 only slowly (1.576 at re = 10 l0).
     """
     c = lattice_constants(re, dim)
     return 2.0 * dim * c.n0 / c.hl_sum

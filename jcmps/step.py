@@ -44,7 +44,6 @@ class Model:
     probes: tuple[Probe, ...] = ()
     # Derived lattice constants (filled in __post_init__).
     n0_n: float = field(init=False)
-    count0_n: int = field(init=False)
     n0_ppe: float = field(init=False)
     lam_ppe: float = field(init=False)
     hl_scale: float = field(init=False)
@@ -53,7 +52,6 @@ class Model:
         cn = lattice_constants(self.scheme.re_n)
         cp = lattice_constants(self.scheme.re_ppe)
         object.__setattr__(self, "n0_n", cn.n0)
-        object.__setattr__(self, "count0_n", cn.count)
         object.__setattr__(self, "n0_ppe", cp.n0)
         object.__setattr__(self, "lam_ppe", cp.lam)
         scale = hl_lattice_scale(self.scheme.re_ppe) if self.scheme.hl_normalisation == "lattice" else 1.0
@@ -134,8 +132,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
 
     # 4. free surface and source
     n_small = ops.number_density(pairs, model.re_n, active)
-    count = ops.neighbor_count(pairs, model.re_n, active)
-    surface = member & (n_small < sch.surface_beta * model.n0_n) & (count < sch.surface_count_beta * model.count0_n)
+    lopsided = ops.asymmetry(pairs, model.re_n, model.n0_n, active) > sch.surface_asymmetry
+    surface = member & (n_small < sch.surface_beta * model.n0_n) & (
+        lopsided | (n_small < sch.surface_beta_low * model.n0_n)
+    )
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
     if sch.source == "hs":
         dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
