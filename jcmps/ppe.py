@@ -51,9 +51,12 @@ class PPESystem(NamedTuple):
 
 
 class PPESolution(NamedTuple):
+    """p, iteration count, final and initial relative residuals ‖b̂ − Â y‖_∞/‖b̂‖_∞, convergence flag."""
+
     p: jax.Array
     iters: jax.Array
     residual: jax.Array
+    initial_residual: jax.Array
     converged: jax.Array
 
 
@@ -120,13 +123,22 @@ def _lineax_solver(opts: SolverOptions, atol):
 
 
 def _solve_with(opts: SolverOptions, mv, b, y0):
-    """Solve mv(y) = b with lineax to ‖b − Â y‖_∞ ≲ tol ‖b‖_∞ (a tolerance relative to this right-hand side)."""
+    """Solve mv(y) = b with lineax to ‖b − Â y‖_∞ ≤ tol ‖b‖_∞ (a tolerance relative to this right-hand side).
+
+    lineax stops only when both the residual and the last update of the unknown are below its tolerance; the
+    update test would force convergence far past ``tol`` and defeat warm starts. Solving for z = y / c with the
+    operator c Â (c = UPDATE_SCALE / tol) leaves the residual test unchanged and makes the update test inactive.
+    """
     bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(b)))
     atol = opts.tol * jnp.where(bmax > 0, bmax, 1.0)
+    c = UPDATE_SCALE / opts.tol
     tags = (lx.symmetric_tag, lx.positive_semidefinite_tag) if opts.method == "cg" else ()
-    op = lx.FunctionLinearOperator(mv, jax.ShapeDtypeStruct(b.shape, b.dtype), tags=tags)
-    sol = lx.linear_solve(op, b, _lineax_solver(opts, atol), options={"y0": y0}, throw=False)
-    return sol.value, sol.stats["num_steps"]
+    op = lx.FunctionLinearOperator(lambda z: c * mv(z), jax.ShapeDtypeStruct(b.shape, b.dtype), tags=tags)
+    sol = lx.linear_solve(op, b, _lineax_solver(opts, atol), options={"y0": y0 / c}, throw=False)
+    return c * sol.value, sol.stats["num_steps"]
+
+
+UPDATE_SCALE = 1e6
 
 
 def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
@@ -142,9 +154,10 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
         return _solve_with(opts, mv_, b, jnp.zeros_like(b))
 
     y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, has_aux=True)
-    resid = system.rhs - mv(y)
-    bmax = jnp.max(jnp.abs(system.rhs))
-    rel = jnp.max(jnp.abs(resid)) / jnp.where(bmax > 0, bmax, 1.0)
-    converged = rel <= 10 * opts.tol
+    bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs)))
+    bmax = jnp.where(bmax > 0, bmax, 1.0)
+    rel = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs - mv(y)))) / bmax
+    rel0 = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs - mv(y0)))) / bmax
+    converged = rel <= 2 * opts.tol
     p = jnp.where(system.unknown, y / system.sqrt_diag, 0.0)
-    return PPESolution(p=p, iters=iters, residual=jax.lax.stop_gradient(rel), converged=converged)
+    return PPESolution(p=p, iters=iters, residual=rel, initial_residual=rel0, converged=converged)

@@ -245,6 +245,8 @@ class Simulation:
         t_end = cfg.run.t_end if t_end is None else t_end
         n_total = max(1, math.ceil(t_end / self.dt - 1e-9))
         chunk = min(cfg.run.chunk_steps, n_total)
+        if cfg.run.output_interval > 0:  # snapshots fall on chunk ends: no chunk longer than the interval
+            chunk = max(1, min(chunk, round(cfg.run.output_interval / self.dt)))
         n_chunks = math.ceil(n_total / chunk)
         if cfg.run.output_interval > 0:
             snap_every = max(1, round(cfg.run.output_interval / (chunk * self.dt)))

@@ -81,6 +81,7 @@ class StepRecord(NamedTuple):
     front: jax.Array
     cg_iters: jax.Array
     residual: jax.Array
+    initial_residual: jax.Array
     converged: jax.Array
     n_fluid: jax.Array
     mean_n_ratio: jax.Array  # mean n_i / n0 over interior fluid particles
@@ -203,6 +204,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         front=surge_front(pos_new, fluid_new),
         cg_iters=sol.iters,
         residual=sol.residual,
+        initial_residual=sol.initial_residual,
         converged=sol.converged,
         n_fluid=jnp.sum(fluid_new).astype(jnp.int32),
         mean_n_ratio=jnp.sum(jnp.where(interior, n_small, 0.0)) / jnp.maximum(n_interior, 1) / model.n0_n,

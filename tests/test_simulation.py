@@ -1,0 +1,164 @@
+"""End-to-end checks of the time loop: hydrostatics, conservation, capacities, warm start, output and bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jcmps
+from jcmps import io, neighbors
+from jcmps.config import ConfigError
+from jcmps.particles import FLUID, INACTIVE
+from jcmps.simulation import Simulation, load_config
+from jcmps.step import run_chunk
+
+
+def _sim(scene="hydrostatic", *over):
+    return Simulation(load_config(scene, ["run.progress=false", *over]))
+
+
+def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
+    sim = _sim("hydrostatic", "run.t_end=0.25")
+    res = sim.run()
+    r = res.records
+    assert np.all(r.n_fluid == r.n_fluid[0]), "fluid particles lost"
+    assert np.all(np.abs(r.mean_n_ratio - 1) < 0.01), "interior number density left the 1 % band"
+    assert r.max_speed.max() < 0.2
+    rho_g = 1000 * 9.81
+    for name, depth in (("bottom", 0.3), ("mid_depth", 0.15)):
+        _, p = res.probe(name)
+        late = p[len(p) // 2 :]
+        assert abs(np.mean(late) / (rho_g * depth) - 1) < 0.04, name
+    assert np.all(r.converged)
+
+
+def test_warm_start_starts_close_and_saves_iterations():
+    """In a tank at rest the previous pressure leaves < 5 % of the right-hand side as initial residual."""
+    warm = _sim("hydrostatic", "run.t_end=0.05").run()
+    cold = _sim("hydrostatic", "run.t_end=0.05", "solver.warm_start=false").run()
+    assert np.median(warm.records.initial_residual[60:]) < 0.05
+    assert np.all(cold.records.initial_residual == 1.0)
+    assert np.mean(warm.records.cg_iters) < np.mean(cold.records.cg_iters)
+    # the same solution within the solver tolerance
+    p_w, p_c = np.asarray(warm.state.p), np.asarray(cold.state.p)
+    assert np.max(np.abs(p_w - p_c)) < 1e-4 * np.max(np.abs(p_c))
+
+
+def test_neighbour_overflow_grows_capacity_and_matches_roomy_run():
+    """A run started with too small capacities grows them and redoes the chunk: the same as a roomy run to
+    1e-12 (not bitwise: a wider neighbour list sums in another order)."""
+    roomy = _sim("dam_break_ko", "run.t_end=0.02")
+    ref = roomy.run()
+    tight = _sim("dam_break_ko", "run.t_end=0.02")
+    tight.model = tight.model.with_grid(tight.model.grid.with_capacity(cell_capacity=6, max_neighbors=12))
+    res = tight.run()
+    assert tight.model.grid.cell_capacity > 6 and tight.model.grid.max_neighbors > 12
+    np.testing.assert_allclose(np.asarray(res.state.pos), np.asarray(ref.state.pos), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(res.state.p), np.asarray(ref.state.p), rtol=1e-9, atol=1e-9)
+
+
+def test_fluid_leaving_the_domain_is_deactivated_and_counted():
+    sim = _sim("hydrostatic")
+    s = sim.state
+    kind = np.asarray(s.kind)
+    i = int(np.nonzero(kind == FLUID)[0][-1])  # a top-row particle
+    vel = s.vel.at[1, i].set(1.0e4)  # leaves through the top of the domain in one step
+    s2, rec = run_chunk(s._replace(vel=vel), sim.physics, sim.model, 1)
+    assert int(s2.kind[i]) == INACTIVE
+    assert int(s2.n_left) == 1
+    assert int(rec.n_fluid[0]) == int(np.sum(kind == FLUID)) - 1
+    assert bool(neighbors.inside(s2.pos[:, :i], sim.model.grid).all())
+
+
+def test_hdf5_output_layout(tmp_path):
+    out = tmp_path / "db.h5"
+    res = jcmps.run("dam_break_ko", out=out, progress=False, overrides={"run.t_end": 0.03, "run.output_interval": 0.01})
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "complete"
+        cfg = tomllib.loads(f.attrs["config"])
+        assert cfg["scene"] == "dam_break_ko" and cfg["run"]["t_end"] == 0.03
+        assert f.attrs["version"] == jcmps.__version__
+        assert f.attrs["steps"] == len(res.records.time)
+        t = f["probes/sensor1/time"][()]
+        p = f["probes/sensor1/pressure"][()]
+        assert t.shape == p.shape == (len(res.records.time),)
+        assert f["snapshots/x"].shape[1] == res.state.capacity
+        assert f["snapshots/time"].shape[0] >= 3
+    data = io.read(out)
+    np.testing.assert_allclose(data["probes"]["front"]["x"], res.records.front)
+    # the stored configuration reproduces the run's configuration
+    assert load_config(cfg).to_dict() == res.config.to_dict()
+
+
+@pytest.mark.parametrize(
+    "over, needle",
+    [
+        (["l0=-0.01"], "params.l0"),
+        (["l0=0.0"], "params.l0"),
+        (["scheme.laplacien=hl"], "unknown key scheme.laplacien"),
+        (["scheme.ecs=maybe"], "scheme.ecs"),
+        (["run.dt=0.5"], "Courant"),
+        (["cs=-3"], "params.cs"),
+        (["l0=0.007"], "whole multiple of l0"),
+        (["solver.method=lu"], "solver.method"),
+    ],
+)
+def test_bad_input_is_one_clear_error(over, needle):
+    with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
+        Simulation(load_config("dam_break", over))
+
+
+def test_bad_toml_files(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('scene = "dam_break"\n[params]\ncolumn_wdith = 0.5\n')
+    with pytest.raises(ConfigError, match="unknown key params.column_wdith"):
+        load_config(f)
+    f.write_text('scene = "dam_break"\n[parms]\n')
+    with pytest.raises(ConfigError, match="unknown top-level key 'parms'"):
+        load_config(f)
+    f.write_text('scene = "dam_break"\n[params\n')
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_config(f)
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["run", "no_such_scene"], "unknown scene 'no_such_scene'"),
+        (["run", "dam_break", "--set", "l0=-1"], "params.l0 must be positive"),
+        (["run", "dam_break", "--set", "scheme.foo=1"], "unknown key scheme.foo"),
+        (["validate", "nope"], "unknown validation case"),
+    ],
+)
+def test_cli_user_errors_exit_2_without_traceback(args, needle):
+    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert needle in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_cli_run_writes_h5_and_png(tmp_path):
+    out = tmp_path / "run.h5"
+    proc = subprocess.run(
+        [sys.executable, "-m", "jcmps.cli", "run", "dam_break_ko", "--out", str(out), "--no-progress",
+         "--set", "run.t_end=0.02"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.exists() and out.with_suffix(".png").exists()
+    assert '"status": "complete"' in proc.stdout
+
+
+def test_state_layout_is_static():
+    sim = _sim("dam_break_ko")
+    s = sim.state
+    assert s.pos.shape == (2, s.capacity) and s.pos.dtype == jnp.float64
+    s2, _ = run_chunk(s, sim.physics, sim.model, 2)
+    assert jnp.all(s2.kind[s.kind == INACTIVE] == INACTIVE)
