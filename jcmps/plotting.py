@@ -61,12 +61,12 @@ def comparison(curves, path: str | Path, xlabel: str, ylabel: str, title: str, b
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if band is not None:
         bx, lo, hi, blabel = band
-        ax.fill_between(bx, lo, hi, color="C7", alpha=0.3, label=blabel, lw=0)
+        ax.fill_between(bx, lo, hi, color="k", alpha=0.25, label=blabel, lw=0, zorder=5)
     for k, (x, y, label, style) in enumerate(curves):
         if style == "points":
             ax.plot(x, y, "o", ms=4, mfc="none", label=label, color=f"C{k}")
         else:
-            ax.plot(x, y, lw=1.0, label=label, color=f"C{k}")
+            ax.plot(x, y, lw=0.8, label=label, color=f"C{k}", alpha=0.8)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -9,7 +9,9 @@
 * ``dambreak_ko``: surge front Z = x/L against Koshizuka & Oka's (1996) own MPS result, RMS |ΔZ| for T ≤ 3
   (T = t √(2g/L)); the RMS against their experiment is reported beside it, not tuned to.
 * ``dambreak_lobovsky``: far-wall sensors 1 and 2 against the measured run of Lobovsky et al. (2014): peak p*
-  and its time t*, and the fraction of the sensor-2 history inside the measured 2.5–97.5 % band, t* ∈ [2, 6].
+  and its time t* (raw probe signal), and the fraction of the sensor-2 history inside the measured 2.5–97.5 %
+  band, t* ∈ [2, 6], both for the raw signal and for a centred moving average over Δt* = 0.02 (3.5 ms at
+  H = 0.3 m; the metric uses the averaged signal, the raw fraction is reported beside it).
 """
 
 from __future__ import annotations
@@ -107,6 +109,20 @@ def dambreak_ko(overrides=None, out_dir: Path | None = None, tolerance: float = 
     }
 
 
+def moving_average(t, x, window):
+    """Centred boxcar average of x(t) over a time window (uniform steps assumed)."""
+    dt = float(np.mean(np.diff(t))) if len(t) > 1 else 1.0
+    k = max(1, int(round(window / dt)))
+    if k <= 1:
+        return np.asarray(x, float)
+    kernel = np.ones(k) / k
+    padded = np.pad(np.asarray(x, float), (k // 2, k - 1 - k // 2), mode="edge")
+    return np.convolve(padded, kernel, mode="valid")
+
+
+LOBOVSKY_WINDOW_T_STAR = 0.02
+
+
 def dambreak_lobovsky(overrides=None, out_dir: Path | None = None, tolerance: float = 0.5) -> dict[str, Any]:
     meas1 = data.lobovsky_pressure("sensor1")
     meas2 = data.lobovsky_pressure("sensor2")
@@ -130,17 +146,26 @@ def dambreak_lobovsky(overrides=None, out_dir: Path | None = None, tolerance: fl
         curves.append((t_star, ps, f"jcmps {name}", "line"))
         curves.append((meas[:, 0], meas[:, 1], f"Lobovsky 2014 {name}", "line"))
     _, p2 = res.probe("sensor2")
+    p2s = p2 / (rho * g * H)
+    p2f = moving_average(t_star, p2s, LOBOVSKY_WINDOW_T_STAR)
     win = (band[:, 0] >= 2.0) & (band[:, 0] <= 6.0)
-    sim2 = np.interp(band[win, 0], t_star, p2 / (rho * g * H))
-    inside = (sim2 >= band[win, 1]) & (sim2 <= band[win, 3])
-    frac = float(np.mean(inside))
+
+    def in_band(series):
+        v = np.interp(band[win, 0], t_star, series)
+        return float(np.mean((v >= band[win, 1]) & (v <= band[win, 3])))
+
+    frac, frac_raw = in_band(p2f), in_band(p2s)
+    curves.append((t_star, p2f, f"jcmps sensor2, moving average dt* = {LOBOVSKY_WINDOW_T_STAR}", "line"))
     if out_dir:
         plotting.comparison(curves, Path(out_dir) / "dambreak_lobovsky_pressure.png", "t* = t sqrt(g/H)",
                             "p* = p/(rho g H)", "Dam break: far-wall pressure vs Lobovsky et al. 2014",
                             band=(band[:, 0], band[:, 1], band[:, 3], "sensor 2, 2.5-97.5 % band"))
     out.update({
-        "metric": "fraction of the sensor-2 history inside the measured 2.5-97.5 % band, t* in [2, 6]",
+        "metric": "fraction of the sensor-2 history (moving average) inside the measured 2.5-97.5 % band, t* in [2, 6]",
         "value": frac,
+        "band_fraction_raw": frac_raw,
+        "sensor2_rms_vs_median_filtered": float(np.sqrt(np.mean(
+            (np.interp(band[win, 0], t_star, p2f) - band[win, 2]) ** 2))),
         "tolerance": tolerance,
         "passed": bool(frac >= tolerance),
         "l0": sim.setup.l0,

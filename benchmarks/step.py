@@ -1,0 +1,363 @@
+"""Time step cost of the semi-implicit MPS solver on the Lobovsky dam break.
+
+Usage::
+
+    python3 benchmarks/step.py [--sizes 4000,16000,64000] [--steps N] [--quick]
+
+Prints one JSON object per line on stdout, one line per requested size (progress goes to stderr). For each size:
+
+1. **Resolution.** The dam break (column 0.6 m x 0.3 m, tank 1.61 m x 0.6 m) is built at l0 = 0.01/k m, the
+   only spacings that divide every length of the geometry; k is chosen so that the number of active particles
+   (fluid, wall and dummy) is closest to the requested size.
+2. **Spin-up.** The scene is advanced through ``Simulation.run`` (which grows the neighbour capacities on
+   overflow) for ``--spinup-time`` seconds at ``--spinup-courant``, capped at ``--spinup-steps`` steps, so the
+   measured state carries a pressure field and a moving front instead of the initial lattice. The time reached
+   is ``t_start``.
+3. **Chunk timing.** ``run_chunk`` is compiled ahead of time (``compile_s``), run once as a warm-up chunk, then a
+   second chunk from the same state is timed with ``jax.block_until_ready``: ``ms_per_step`` is its mean. The
+   measured steps use the scene's own Courant number (0.1), not the spin-up one.
+4. **Warm start.** The same chunk is run with ``solver.warm_start = false``: ``cg_iters_cold_mean``.
+5. **Split.** One step on the measured state is cut into three separately compiled phases: (a) the neighbour
+   build at the predicted positions, (b) everything else in ``jcmps.step.step`` (prediction, pair geometry,
+   viscosity, number densities and free surface, sources, ``ppe.assemble``, projection with the gradient,
+   collision, position update and step records), (c) ``ppe.solve`` on the assembled system. Phase (b) is the
+   package's own ``step`` traced with ``neighbors.build`` and ``ppe.solve`` replaced by functions that return the
+   results of (a) and (c), so the split follows ``step`` exactly rather than a copy of it. Each phase reports the
+   median of repeated calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import math
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jcmps
+from jcmps import neighbors, ppe
+from jcmps.particles import FLUID, INACTIVE
+from jcmps.scenes import base as scene_base
+from jcmps.simulation import Simulation, load_config
+from jcmps.step import Model, run_chunk, step
+
+SCENE = "dam_break"
+BASE_L0 = 0.01  # the largest spacing dividing 0.6, 0.3 and 1.61 m
+DEFAULT_SIZES = (4000, 16000, 64000)
+DEFAULT_STEPS = 20
+LARGE_STEPS = 10  # default measured steps above LARGE_SIZE particles (a step there takes over a second)
+LARGE_SIZE = 50_000
+QUICK_STEPS = 5
+SPINUP_CHUNK = 50  # at most this many steps per spin-up chunk (an overflow redoes one chunk)
+
+
+def log(message: str) -> None:
+    """Progress line on stderr (stdout carries only the JSON lines)."""
+    print(f"[bench] {message}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Resolution
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def scene_config(k: int, overrides: tuple[str, ...] = ()):
+    """The dam-break configuration at l0 = BASE_L0 / k, with extra ``table.key=value`` overrides."""
+    return load_config(SCENE, [f"l0={BASE_L0 / k!r}", "run.progress=false", *overrides])
+
+
+def particle_counts(k: int) -> tuple[int, int]:
+    """(active particles, fluid particles) of the scene at l0 = BASE_L0 / k, from the geometry alone."""
+    cfg = scene_config(k)
+    kind = np.asarray(scene_base.get(SCENE).build(cfg.params).kind)
+    return int(np.sum(kind != INACTIVE)), int(np.sum(kind == FLUID))
+
+
+def choose_k(size: int) -> int:
+    """The k whose total particle count is closest to ``size`` (counts grow like k²)."""
+    best, best_err, k = 1, math.inf, 1
+    while True:
+        total, _ = particle_counts(k)
+        if abs(total - size) < best_err:
+            best, best_err = k, abs(total - size)
+        if total >= size:
+            return best
+        k += 1
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Spin-up and chunk timing
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def spin_up(k: int, t_target: float, max_steps: int, courant: float) -> Simulation:
+    """A simulation advanced for min(t_target, max_steps Δt) at the given Courant number."""
+    run_opts = (f"run.courant={courant!r}", "run.output_interval=0")
+    n = max(1, min(max_steps, math.ceil(t_target / Simulation(scene_config(k, run_opts)).dt - 1e-9)))
+    chunk = math.ceil(n / math.ceil(n / SPINUP_CHUNK))  # equal chunks of at most SPINUP_CHUNK steps
+    sim = Simulation(scene_config(k, run_opts + (f"run.chunk_steps={chunk}",)))
+    sim.run(t_end=n * sim.dt, progress=False)
+    return sim
+
+
+def measurement_physics(sim: Simulation):
+    """The spun-up simulation's physics with Δt at the scene's default Courant number."""
+    courant = scene_base.get(SCENE).run.courant
+    dt = courant * sim.setup.l0 / sim.setup.u_ref
+    return sim.physics._replace(dt=jnp.asarray(dt)), courant, dt
+
+
+def grown(model: Model, rec) -> Model:
+    """``model`` with neighbour capacities grown after an overflow (as ``Simulation`` does between chunks)."""
+    g = model.grid
+    cells, width = g.cell_capacity, g.max_neighbors
+    if rec.cell_overflow.any():
+        cells = max(cells + 4, math.ceil(1.25 * int(rec.max_cell_count.max())))
+    if rec.list_overflow.any():
+        width = max(width + 4, math.ceil(1.25 * int(rec.max_neighbors.max())))
+    return model.with_grid(g.with_capacity(cells, width))
+
+
+def overflowed(rec) -> bool:
+    return bool(np.any(rec.cell_overflow) or np.any(rec.list_overflow))
+
+
+def compile_chunk(state, phys, model: Model, n: int) -> float:
+    """Compile ``run_chunk`` ahead of time (it fills the jit cache); returns the seconds it took."""
+    t0 = time.perf_counter()
+    run_chunk.lower(state, phys, model, n).compile()
+    return time.perf_counter() - t0
+
+
+def warm_chunk(state, phys, model: Model, n: int) -> tuple[Model, float]:
+    """Compile and run a warm-up chunk, growing capacities until no neighbour list overflows.
+
+    Returns the model that fits and the total compile time.
+    """
+    compile_s = compile_chunk(state, phys, model, n)
+    while True:
+        _, rec = jax.device_get(run_chunk(state, phys, model, n))
+        if not overflowed(rec):
+            return model, compile_s
+        model = grown(model, rec)
+        log(f"  neighbour capacity overflow: grown to {model.grid.cell_capacity} slots/cell, "
+            f"{model.grid.max_neighbors} neighbours")
+        compile_s += compile_chunk(state, phys, model, n)
+
+
+def timed_chunk(state, phys, model: Model, n: int):
+    """Run one (already compiled) chunk; returns (seconds, step records as NumPy)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(run_chunk(state, phys, model, n))
+    seconds = time.perf_counter() - t0
+    return seconds, jax.device_get(out[1])
+
+
+def cold_model(model: Model) -> Model:
+    """``model`` with the PPE solve started from zero instead of the previous pressure."""
+    return dataclasses.replace(model, solver=dataclasses.replace(model.solver, warm_start=False))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Split of one step into neighbour build, operators and solve
+# ---------------------------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def replaced(build, solve):
+    """Let ``jcmps.step.step`` see ``build`` and ``solve`` as ``neighbors.build`` and ``ppe.solve``."""
+    saved = neighbors.build, ppe.solve
+    neighbors.build, ppe.solve = build, solve
+    try:
+        yield
+    finally:
+        neighbors.build, ppe.solve = saved
+
+
+def phase_inputs(state, phys, model: Model):
+    """The arguments that ``step`` passes to ``neighbors.build`` and ``ppe.solve`` on this state.
+
+    Returns (pos_star, active, system, j, p_guess) as concrete arrays.
+    """
+    real_build, real_solve = neighbors.build, ppe.solve
+
+    def run(state, phys):
+        seen = {}
+
+        def build(pos, active, grid, radius, *args, **kwargs):
+            seen["build"] = (pos, active)
+            return real_build(pos, active, grid, radius, *args, **kwargs)
+
+        def solve(system, j, p_guess, opts):
+            seen["solve"] = (system, j, p_guess)
+            return real_solve(system, j, p_guess, opts)
+
+        with replaced(build, solve):
+            step(state, phys, model)
+        if set(seen) != {"build", "solve"}:
+            raise RuntimeError("jcmps.step.step no longer calls neighbors.build and ppe.solve: update the split")
+        return seen["build"] + seen["solve"]
+
+    return jax.jit(run)(state, phys)
+
+
+def operators_phase(model: Model, nl, sol):
+    """A jitted ``step`` whose neighbour build and PPE solve return the given ``nl`` and ``sol``.
+
+    The assembled system is returned as well, so XLA cannot drop the work that only feeds the solve.
+    """
+
+    def run(state, phys, nl, sol):
+        seen = {}
+
+        def solve(system, *_):
+            seen["system"] = system
+            return sol
+
+        with replaced(lambda *_, **__: nl, solve):
+            new, rec = step(state, phys, model)
+        return new, rec, seen["system"]
+
+    return jax.jit(run)
+
+
+def median_ms(fn, *args, min_repeats: int = 3, max_repeats: int = 20, min_total_s: float = 1.0) -> float:
+    """Median wall time [ms] of ``fn(*args)`` after one untimed (compiling) call."""
+    jax.block_until_ready(fn(*args))
+    times: list[float] = []
+    while len(times) < min_repeats or (len(times) < max_repeats and sum(times) < min_total_s):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def split_step(state, phys, model: Model) -> dict:
+    """Per-phase times [ms] of one step on ``state`` and the CG iterations of its solve."""
+    pos_star, active, system, j, p_guess = phase_inputs(state, phys, model)
+    build = jax.jit(neighbors.build, static_argnums=(2, 3))
+    solve = jax.jit(ppe.solve, static_argnums=(3,))
+    nl = build(pos_star, active, model.grid, model.re_max)
+    sol = solve(system, j, p_guess, model.solver)
+    ops = operators_phase(model, nl, sol)
+    with replaced(lambda *_, **__: nl, lambda *_: sol):  # in force should ops ever retrace
+        t_ops = median_ms(ops, state, phys, nl, sol)
+    split = {
+        "neighbors": median_ms(build, pos_star, active, model.grid, model.re_max),
+        "operators": t_ops,
+        "solve": median_ms(solve, system, j, p_guess, model.solver),
+    }
+    return {"split_ms": split, "split_cg_iters": int(sol.iters)}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One size
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def bench_size(k: int, steps: int, args) -> dict:
+    """All measurements at l0 = BASE_L0 / k; returns the JSON record (without the requested size)."""
+    t0 = time.perf_counter()
+    sim = spin_up(k, args.spinup_time, args.spinup_steps, args.spinup_courant)
+    state, model = sim.state, sim.model
+    log(f"  spin-up: {int(state.step)} steps to t = {float(state.time):.4f} s in {time.perf_counter() - t0:.1f} s")
+    phys, courant, dt = measurement_physics(sim)
+
+    model, compile_s = warm_chunk(state, phys, model, steps)
+    log(f"  compile {compile_s:.1f} s, warm-up chunk done")
+    seconds, rec = timed_chunk(state, phys, model, steps)
+    log(f"  timed chunk: {1e3 * seconds / steps:.1f} ms/step, {np.mean(rec.cg_iters):.0f} CG iterations")
+    _, rec_cold = timed_chunk(state, phys, cold_model(model), steps)
+    log(f"  cold chunk: {np.mean(rec_cold.cg_iters):.0f} CG iterations")
+    split = split_step(state, phys, model)
+    total = sum(split["split_ms"].values())
+    log(f"  split: {', '.join(f'{n} {v:.1f}' for n, v in split['split_ms'].items())} ms")
+
+    warm_iters, cold_iters = float(np.mean(rec.cg_iters)), float(np.mean(rec_cold.cg_iters))
+    return {
+        "scene": SCENE,
+        "n_particles": sim.n_particles,
+        "n_fluid": sim.n_fluid,
+        "l0": sim.setup.l0,
+        "dt": dt,
+        "courant": courant,
+        "t_start": float(state.time),
+        "spinup_steps": int(state.step),
+        "spinup_courant": args.spinup_courant,
+        "steps": steps,
+        "ms_per_step": 1e3 * seconds / steps,
+        "compile_s": compile_s,
+        "cg_iters_mean": warm_iters,
+        "cg_iters_cold_mean": cold_iters,
+        "warm_over_cold": warm_iters / cold_iters,
+        **split,
+        "split_sum_ms": total,
+        "solve_frac": split["split_ms"]["solve"] / total,
+        "converged": bool(np.all(rec.converged) and np.all(rec_cold.converged)),
+        "finite": bool(np.all(rec.finite) and np.all(rec_cold.finite)),
+        "grid": {"cell_capacity": model.grid.cell_capacity, "max_neighbors": model.grid.max_neighbors},
+        "device": jax.devices()[0].device_kind,
+        "jax": jax.__version__,
+        "jcmps": jcmps.__version__,
+    }
+
+
+def rounded(value):
+    """Floats to 4 significant digits, recursively (keeps the JSON lines short)."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, dict):
+        return {k: rounded(v) for k, v in value.items()}
+    return value
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)),
+                        help="comma-separated target particle counts (fluid + wall + dummy)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help=f"measured steps per chunk (default {DEFAULT_STEPS}, {LARGE_STEPS} above "
+                             f"{LARGE_SIZE} particles, {QUICK_STEPS} with --quick)")
+    parser.add_argument("--quick", action="store_true", help="smallest size only, few steps (smoke test)")
+    parser.add_argument("--spinup-time", type=float, default=0.15, help="simulated spin-up time [s]")
+    parser.add_argument("--spinup-steps", type=int, default=200, help="cap on the spin-up steps")
+    parser.add_argument("--spinup-courant", type=float, default=0.2, help="Courant number of the spin-up")
+    args = parser.parse_args(argv)
+    args.sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    if args.quick:
+        args.sizes = [min(args.sizes)]
+    return args
+
+
+def steps_for(args, n_particles: int) -> int:
+    if args.steps is not None:
+        return args.steps
+    if args.quick:
+        return QUICK_STEPS
+    return LARGE_STEPS if n_particles > LARGE_SIZE else DEFAULT_STEPS
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    done: dict[int, dict] = {}
+    for size in args.sizes:
+        k = choose_k(size)
+        if k not in done:
+            n_particles, n_fluid = particle_counts(k)
+            steps = steps_for(args, n_particles)
+            log(f"size {size}: l0 = {BASE_L0 / k:.6g} m, {n_particles} particles ({n_fluid} fluid), {steps} steps")
+            t0 = time.perf_counter()
+            done[k] = bench_size(k, steps, args)
+            log(f"  size {size} took {time.perf_counter() - t0:.1f} s")
+        print(json.dumps(rounded({"requested_size": size, **done[k]})), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""Validation cases against analytic and published references (slow: run with ``--run-slow``).
+
+They need the reference data under ``$JCMPS_DATA`` (default ``../shared/data``); a missing file fails the test
+with the path it looked for rather than passing.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from jcmps import data
+from jcmps.validate import run_case
+
+
+def _case(name, *over):
+    try:
+        return run_case(name, list(over))
+    except data.DataMissing as e:
+        pytest.fail(f"reference data missing: {e}")
+
+
+@pytest.mark.slow
+def test_hydrostatic_bottom_pressure_within_2_percent():
+    res = _case("hydrostatic", "l0=0.005")
+    assert res["passed"], res
+    assert res["value"] <= 0.02 and res["drift"] <= 0.01
+    assert res["fluid_particles_lost"] == 0
+
+
+@pytest.mark.slow
+def test_dambreak_front_matches_koshizuka_oka_mps():
+    res = _case("dambreak_ko")
+    assert res["value"] <= 0.05, res
+    # the experiment lags every computation early on; reported, not tuned to
+    assert 0.1 < res["rms_vs_experiment"] < 0.5
+
+
+@pytest.mark.slow
+def test_dambreak_lobovsky_sensor_pressure():
+    res = _case("dambreak_lobovsky")
+    s1 = res["sensor1"]
+    # the surge reaches the far wall when the measurement says, within 10 % of t*
+    assert abs(s1["peak_t_star"] - s1["measured_peak_t_star"]) / s1["measured_peak_t_star"] < 0.1, res
+    assert res["passed"], res
+
+
+def test_reference_data_readers():
+    """The shared reference data parse with the documented columns (fails if the data folder is missing)."""
+    try:
+        ko = data.ko_front_mps()
+        s1 = data.lobovsky_pressure("sensor1")
+        band = data.lobovsky_sensor2_band()
+    except data.DataMissing as e:
+        pytest.fail(f"reference data missing: {e}")
+    assert ko.shape[1] == 2 and ko[0, 1] == pytest.approx(1.0, abs=0.01)
+    assert s1.shape == (25001, 2)
+    k = s1[:, 1].argmax()
+    assert s1[k, 1] == pytest.approx(3.04, abs=0.01) and s1[k, 0] == pytest.approx(2.455, abs=0.01)
+    assert band.shape[1] == 4 and (band[:, 1] <= band[:, 3]).all()
