@@ -24,6 +24,12 @@ Prints one JSON object per line on stdout, one line per requested size (progress
    package's own ``step`` traced with ``neighbors.build`` and ``ppe.solve`` replaced by functions that return the
    results of (a) and (c), so the split follows ``step`` exactly rather than a copy of it. Each phase reports the
    median of repeated calls.
+
+Fields besides those named above: ``requested_size``; ``split_sum_ms`` and ``solve_frac`` (solve / split sum);
+``split_cg_iters``, the iterations of the split's solve (the split is one step, ``ms_per_step`` a chunk mean);
+``initial_residual_mean``, the warm start's relative residual before the first CG iteration (1 is no better than
+starting from zero); ``converged`` and ``finite`` over the warm and cold chunks; the neighbour capacities
+``grid``; ``bench_s``, the wall time of the whole size including spin-up.
 """
 
 from __future__ import annotations
@@ -52,8 +58,6 @@ SCENE = "dam_break"
 BASE_L0 = 0.01  # the largest spacing dividing 0.6, 0.3 and 1.61 m
 DEFAULT_SIZES = (4000, 16000, 64000)
 DEFAULT_STEPS = 20
-LARGE_STEPS = 10  # default measured steps above LARGE_SIZE particles (a step there takes over a second)
-LARGE_SIZE = 50_000
 QUICK_STEPS = 5
 SPINUP_CHUNK = 50  # at most this many steps per spin-up chunk (an overflow redoes one chunk)
 
@@ -297,6 +301,7 @@ def bench_size(k: int, steps: int, args) -> dict:
         "cg_iters_mean": warm_iters,
         "cg_iters_cold_mean": cold_iters,
         "warm_over_cold": warm_iters / cold_iters,
+        "initial_residual_mean": float(np.mean(rec.initial_residual)),
         **split,
         "split_sum_ms": total,
         "solve_frac": split["split_ms"]["solve"] / total,
@@ -323,8 +328,7 @@ def parse_args(argv=None):
     parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)),
                         help="comma-separated target particle counts (fluid + wall + dummy)")
     parser.add_argument("--steps", type=int, default=None,
-                        help=f"measured steps per chunk (default {DEFAULT_STEPS}, {LARGE_STEPS} above "
-                             f"{LARGE_SIZE} particles, {QUICK_STEPS} with --quick)")
+                        help=f"measured steps per chunk (default {DEFAULT_STEPS}, {QUICK_STEPS} with --quick)")
     parser.add_argument("--quick", action="store_true", help="smallest size only, few steps (smoke test)")
     parser.add_argument("--spinup-time", type=float, default=0.15, help="simulated spin-up time [s]")
     parser.add_argument("--spinup-steps", type=int, default=200, help="cap on the spin-up steps")
@@ -336,12 +340,11 @@ def parse_args(argv=None):
     return args
 
 
-def steps_for(args, n_particles: int) -> int:
+def steps_for(args) -> int:
+    """Measured steps per chunk: ``--steps``, else a few with ``--quick``, else the default."""
     if args.steps is not None:
         return args.steps
-    if args.quick:
-        return QUICK_STEPS
-    return LARGE_STEPS if n_particles > LARGE_SIZE else DEFAULT_STEPS
+    return QUICK_STEPS if args.quick else DEFAULT_STEPS
 
 
 def main(argv=None) -> None:
@@ -351,11 +354,12 @@ def main(argv=None) -> None:
         k = choose_k(size)
         if k not in done:
             n_particles, n_fluid = particle_counts(k)
-            steps = steps_for(args, n_particles)
+            steps = steps_for(args)
             log(f"size {size}: l0 = {BASE_L0 / k:.6g} m, {n_particles} particles ({n_fluid} fluid), {steps} steps")
             t0 = time.perf_counter()
             done[k] = bench_size(k, steps, args)
-            log(f"  size {size} took {time.perf_counter() - t0:.1f} s")
+            done[k]["bench_s"] = time.perf_counter() - t0
+            log(f"  size {size} took {done[k]['bench_s']:.1f} s")
         print(json.dumps(rounded({"requested_size": size, **done[k]})), flush=True)
 
 
