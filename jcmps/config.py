@@ -163,23 +163,29 @@ class RunOptions:
 class Phase:
     """A fluid phase: reference density ρ0 [kg/m³], kinematic viscosity ν [m²/s], sound speed Cs [m/s].
 
-    ``cs = inf`` makes the phase incompressible (κ = 1/(ρ Cs²) = 0).
+    ``cs = inf`` makes the phase incompressible (κ = 1/(ρ Cs²) = 0). ``gas`` phases get the gas ECS (a band of
+    admissible number densities instead of n0) and are not taken for free surface when they merely expand.
     """
 
     name: str = "water"
     rho: float = 1000.0
     nu: float = 1.0e-6
     cs: float = 1500.0
+    gas: bool = False
 
     def validate(self, where: str = "phase") -> None:
         _check_range(f"{where}.rho", self.rho, 0.0, 1e5, low_open=True)
         _check_range(f"{where}.nu", self.nu, 0.0, 1e3)
         if not (self.cs > 0):
-            raise ConfigError(f"{where}.cs must be a positive sound speed [m/s] (or inf for incompressible), got {self.cs!r}")
+            raise ConfigError(
+                f"{where}.cs must be a positive sound speed [m/s] (or inf for incompressible), got {self.cs!r}"
+            )
+        if self.gas and math.isinf(self.cs):
+            raise ConfigError(f"{where}.cs of a gas must be finite (a gas is compressible), got {self.cs!r}")
 
 
 WATER = Phase("water", 1000.0, 1.0e-6, 1500.0)
-AIR = Phase("air", 1.2, 1.5e-5, 340.0)
+AIR = Phase("air", 1.2, 1.5e-5, 340.0, gas=True)
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -7,7 +7,9 @@ Layout of ``FILE.h5``:
   and at the end ``steps``, ``wall_s``, ``message``.
 * ``probes/<name>/time``, ``probes/<name>/pressure`` [s, Pa] for every pressure sensor;
   ``probes/front/time``, ``probes/front/x`` [s, m] for the surge front.
-* ``solver/{time, cg_iters, residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step.
+* ``probes/<region>/{time, pressure, area}`` for every region probe (a gas pocket: mean pressure, area [m²]).
+* ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
+* ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step.
 * ``snapshots/{time, step}`` (S,) and ``snapshots/{x, y, u, v, p, kind, phase}`` (S, N) at the output interval.
 
 All datasets are created up front with an unlimited first axis, then SWMR mode is switched on; each chunk is
@@ -23,7 +25,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-SOLVER_FIELDS = ("cg_iters", "residual", "converged", "n_fluid", "mean_n_ratio", "max_speed")
+SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_fluid", "mean_n_ratio", "max_speed")
 SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "kind", "phase")
 
 
@@ -43,7 +45,8 @@ def _append(ds, values):
 class Writer:
     """Appends a run's records and snapshots to an HDF5 file (see the module docstring for the layout)."""
 
-    def __init__(self, path: str | os.PathLike, attrs: dict[str, Any], probe_names: list[str], n_particles: int):
+    def __init__(self, path: str | os.PathLike, attrs: dict[str, Any], probe_names: list[str], n_particles: int,
+                 region_names: list[str] = (), phase_names: list[str] = ()):
         self.path = Path(path)
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -57,6 +60,17 @@ class Writer:
         for name in self.probe_names + ["front"]:
             g = pg.create_group(name)
             self.probe_ds[name] = (_series(g, "time"), _series(g, "x" if name == "front" else "pressure"))
+        self.region_names = list(region_names)
+        self.region_ds = {}
+        for name in self.region_names:
+            g = pg.create_group(name)
+            self.region_ds[name] = (_series(g, "time"), _series(g, "pressure"), _series(g, "area"))
+        self.phase_names = list(phase_names)
+        phg = self.f.create_group("phases")
+        self.phase_ds = {}
+        for name in self.phase_names:
+            g = phg.create_group(name)
+            self.phase_ds[name] = (_series(g, "time"), _series(g, "area"))
         sg = self.f.create_group("solver")
         self.solver_time = _series(sg, "time")
         self.solver_ds = {k: _series(sg, k, np.int64 if k in ("cg_iters", "n_fluid", "converged") else np.float64)
@@ -76,6 +90,15 @@ class Writer:
             ts, ps = self.probe_ds[name]
             _append(ts, t)
             _append(ps, np.asarray(rec.probes)[:, k])
+        for k, name in enumerate(self.region_names):
+            ts, ps, ars = self.region_ds[name]
+            _append(ts, t)
+            _append(ps, np.asarray(rec.regions)[:, k, 0])
+            _append(ars, np.asarray(rec.regions)[:, k, 1])
+        for k, name in enumerate(self.phase_names):
+            ts, ars = self.phase_ds[name]
+            _append(ts, t)
+            _append(ars, np.asarray(rec.phase_area)[:, k])
         ts, xs = self.probe_ds["front"]
         _append(ts, t)
         _append(xs, rec.front)
@@ -110,6 +133,7 @@ def read(path: str | os.PathLike) -> dict[str, Any]:
     with h5py.File(path, "r", swmr=True) as f:
         out: dict[str, Any] = {"attrs": {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}}
         out["probes"] = {name: {k: g[k][()] for k in g} for name, g in f["probes"].items()}
+        out["phases"] = {name: {k: g[k][()] for k in g} for name, g in f["phases"].items()}
         out["solver"] = {k: f["solver"][k][()] for k in f["solver"]}
         out["snapshots"] = {k: f["snapshots"][k][()] for k in f["snapshots"]}
     return out

@@ -56,6 +56,8 @@ class Physics(NamedTuple):
         cs: (n_phases,) sound speeds [m/s]; inf for an incompressible phase.
         gravity: (2,) [m/s²].
         dt: () time step [s].
+        ecs_bounds: (2,) relative widening (δ_min, δ_max) of the gas ECS band
+            [n0(1 + p_min κ)(1 − δ_min), n0(1 + p_max κ)(1 + δ_max)]; (0, 0) is the EOS band itself.
     """
 
     rho: jax.Array
@@ -63,6 +65,7 @@ class Physics(NamedTuple):
     cs: jax.Array
     gravity: jax.Array
     dt: jax.Array
+    ecs_bounds: jax.Array
 
 
 def nearest_wall(pos: np.ndarray, kind: np.ndarray, block: int = 2048) -> np.ndarray:

@@ -71,11 +71,11 @@ def ecs(n, dndt, n_ref, n0, dt):
     return jnp.abs(alpha) * dndt / n0 + jnp.abs(beta) * alpha / dt
 
 
-def source_hs(dndt_star, n, dndt_now, n0, dt, with_ecs: bool):
-    """S_i = (1/n0)(Dn/Dt)*_i [+ ECS_i], in 1/s."""
+def source_hs(dndt_star, n, dndt_now, n0, dt, with_ecs: bool, n_ref=None):
+    """S_i = (1/n0)(Dn/Dt)*_i [+ ECS_i], in 1/s; ECS pulls n towards ``n_ref`` (n0 unless given: the gas band)."""
     s = dndt_star / n0
     if with_ecs:
-        s = s + ecs(n, dndt_now, n0, n0, dt)
+        s = s + ecs(n, dndt_now, n0 if n_ref is None else n_ref, n0, dt)
     return s
 
 

@@ -3,6 +3,8 @@
 A pressure sensor at point c with radius R reports the weighted mean of the pressure of fluid and wall particles
 within R, weights (1 − |r − c|/R); it reports 0 where no such particle is within R (no water, no load).
 The surge front is the largest x of any active fluid particle (the leading edge of a dam-break surge).
+A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box and their
+area Σ l0² n0/n_i (the trapped volume per unit span in 2D).
 """
 
 from __future__ import annotations
@@ -38,3 +40,28 @@ def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure):
 def surge_front(pos, fluid):
     """Largest x of the active fluid particles."""
     return jnp.max(jnp.where(fluid, pos[0], -jnp.inf))
+
+
+@dataclass(frozen=True)
+class RegionProbe:
+    """Mean pressure and area of phase ``phase`` inside the box [x0, x1] × [y0, y1]."""
+
+    name: str
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    phase: int
+
+
+def region_values(regions: tuple[RegionProbe, ...], pos, p, area, phase, fluid):
+    """(n_regions, 2): mean pressure [Pa] and area [m²] of each region's phase inside its box."""
+    if not regions:
+        return jnp.zeros((0, 2))
+    out = []
+    for rg in regions:
+        m = fluid & (phase == rg.phase) & (pos[0] >= rg.x0) & (pos[0] <= rg.x1) & (pos[1] >= rg.y0) & (pos[1] <= rg.y1)
+        count = jnp.sum(m)
+        mean_p = jnp.sum(jnp.where(m, p, 0.0)) / jnp.maximum(count, 1)
+        out.append(jnp.stack([mean_p, jnp.sum(jnp.where(m, area, 0.0))]))
+    return jnp.stack(out)

@@ -18,6 +18,7 @@ dropped), non-finite values, and PPE convergence, then appends the records to th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import tomllib
@@ -41,7 +42,14 @@ TABLES = ("params", "scheme", "solver", "run")
 
 
 class SimulationError(RuntimeError):
-    """A run that stopped for a numerical reason (blow-up, PPE failure); the output keeps the last good chunk."""
+    """A run that stopped for a numerical reason (blow-up, PPE failure); the output keeps the last good chunk.
+
+    ``str(err)`` is the message naming the step and the cause; ``err.result`` holds what ran up to there.
+    """
+
+    def __init__(self, message: str, result: Result | None = None):
+        super().__init__(message)
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -138,7 +146,7 @@ def load_config(source: str | Path | dict[str, Any], overrides: list[str] | dict
     cfg = RunConfig(
         scene=spec.name,
         params=from_table(spec.params, tables["params"], "params"),
-        scheme=from_table(Scheme, tables["scheme"], "scheme"),
+        scheme=from_table(Scheme, tables["scheme"], "scheme", base=Scheme(**spec.scheme)),
         solver=from_table(SolverOptions, tables["solver"], "solver"),
         run=from_table(RunOptions, tables["run"], "run", base=spec.run),
     )
@@ -161,10 +169,22 @@ class Result:
     path: Path | None
     status: str
     message: str = ""
+    region_names: list[str] = dataclasses.field(default_factory=list)
+    phase_names: list[str] = dataclasses.field(default_factory=list)
 
     def probe(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """(time, pressure) of a probe."""
+        """(time, pressure) of a pressure probe, or of a region probe's mean pressure."""
+        if name in self.region_names:
+            return self.records.time, self.records.regions[:, self.region_names.index(name), 0]
         return self.records.time, self.records.probes[:, self.probe_names.index(name)]
+
+    def region_area(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, area [m²]) of a region probe's phase."""
+        return self.records.time, self.records.regions[:, self.region_names.index(name), 1]
+
+    def phase_area(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, area [m²]) of a whole phase."""
+        return self.records.time, self.records.phase_area[:, self.phase_names.index(name)]
 
     def summary(self) -> dict[str, Any]:
         r = self.records
@@ -196,7 +216,10 @@ class Simulation:
         self.dt = self._time_step()
         re_max = max(config.scheme.re_n, config.scheme.re_ppe) * s.l0
         grid = neighbors.make_grid(s.lower, s.upper, re_max, s.l0, re_max)
-        self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes)
+        gas_phases = tuple(k for k, ph in enumerate(s.phases) if ph.gas)
+        if gas_phases and not config.scheme.multiphase:
+            raise ConfigError("the scene has a gas phase: it needs scheme.multiphase = true")
+        self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes, s.regions, len(s.phases), gas_phases)
         outside = ~np.asarray(neighbors.inside(jnp.asarray(s.pos), grid))
         if outside.any():
             raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
@@ -207,11 +230,12 @@ class Simulation:
             cs=jnp.array([ph.cs for ph in s.phases]),
             gravity=jnp.array(s.gravity, dtype=float),
             dt=jnp.asarray(self.dt),
+            ecs_bounds=jnp.asarray(s.ecs_bounds, dtype=float),
         )
 
     def _time_step(self) -> float:
         s, run = self.setup, self.config.run
-        dt = run.dt if run.dt > 0 else run.courant * s.l0 / s.u_ref
+        dt = run.dt if run.dt > 0 else min(run.courant * s.l0 / s.u_ref, s.dt_max)
         courant = s.u_ref * dt / s.l0
         if courant > run.max_courant:
             raise ConfigError(
@@ -234,10 +258,15 @@ class Simulation:
         return int(np.sum(np.asarray(self.state.kind) == FLUID))
 
     def limits(self) -> dict[str, float]:
-        """The time-step limits of this run: Courant number and the viscous ratio Δt ν / l0²."""
+        """The time-step ratios of this run: Courant number u_ref Δt/l0, viscous Δt ν/l0² (limit 0.1) and the gas
+        acoustic number Δt Cs_g/l0 (above 1 the semi-implicit κ term stays stable but damps acoustics)."""
         s = self.setup
         nu_max = max(ph.nu for ph in s.phases)
-        return {"dt": self.dt, "courant": s.u_ref * self.dt / s.l0, "viscous": self.dt * nu_max / s.l0**2}
+        out = {"dt": self.dt, "courant": s.u_ref * self.dt / s.l0, "viscous": self.dt * nu_max / s.l0**2}
+        gas_cs = [ph.cs for ph in s.phases if ph.gas]
+        if gas_cs:
+            out["acoustic"] = self.dt * max(gas_cs) / s.l0
+        return out
 
     def run(self, out: str | Path | None = None, progress: bool | None = None, t_end: float | None = None) -> Result:
         """Run to ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if given."""
@@ -254,6 +283,8 @@ class Simulation:
             snap_every = n_chunks
         show = cfg.run.progress if progress is None else progress
         names = [p.name for p in self.setup.probes]
+        region_names = [r.name for r in self.setup.regions]
+        phase_names = [ph.name for ph in self.setup.phases]
         writer = None
         if out is not None:
             writer = Writer(
@@ -262,6 +293,8 @@ class Simulation:
                  "l0": self.setup.l0, "n_particles": self.n_particles, "n_fluid": self.n_fluid},
                 names,
                 self.state.capacity,
+                region_names,
+                phase_names,
             )
             writer.snapshot(self.state)
         bar = None
@@ -302,7 +335,8 @@ class Simulation:
                              steps=int(state.step), wall_s=wall, message=message)
         self.state = state
         stacked = jax.tree.map(lambda *a: np.concatenate(a), *records) if records else None
-        result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message)
+        result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message,
+                        region_names, phase_names)
         if status == "failed":
             raise SimulationError(message, result)
         return result

@@ -26,11 +26,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import neighbors, operators as ops, ppe
+from . import multiphase as mp, neighbors, operators as ops, ppe
 from .config import Scheme, SolverOptions
 from .kernels import hl_lattice_scale, lattice_constants
 from .particles import DUMMY, FLUID, INACTIVE, WALL, Physics, State
-from .probes import Probe, probe_pressures, surge_front
+from .probes import Probe, RegionProbe, probe_pressures, region_values, surge_front
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,9 @@ class Model:
     grid: neighbors.CellGrid
     l0: float
     probes: tuple[Probe, ...] = ()
+    regions: tuple[RegionProbe, ...] = ()
+    n_phases: int = 1
+    gas_phases: tuple[int, ...] = ()
     # Derived lattice constants (filled in __post_init__).
     n0_n: float = field(init=False)
     n0_ppe: float = field(init=False)
@@ -70,7 +73,8 @@ class Model:
         return max(self.re_n, self.re_ppe)
 
     def with_grid(self, grid: neighbors.CellGrid) -> Model:
-        return Model(self.scheme, self.solver, grid, self.l0, self.probes)
+        return Model(self.scheme, self.solver, grid, self.l0, self.probes, self.regions, self.n_phases,
+                     self.gas_phases)
 
 
 class StepRecord(NamedTuple):
@@ -78,13 +82,15 @@ class StepRecord(NamedTuple):
 
     time: jax.Array
     probes: jax.Array  # (n_probes,)
+    regions: jax.Array  # (n_regions, 2): mean pressure, area
+    phase_area: jax.Array  # (n_phases,)
     front: jax.Array
     cg_iters: jax.Array
     residual: jax.Array
     initial_residual: jax.Array
     converged: jax.Array
     n_fluid: jax.Array
-    mean_n_ratio: jax.Array  # mean n_i / n0 over interior fluid particles
+    mean_n_ratio: jax.Array  # mean n_i / n0 over interior liquid particles
     max_speed: jax.Array
     finite: jax.Array
     cell_overflow: jax.Array
@@ -131,17 +137,36 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     )
     vel_star = jnp.where(fluid, vel_pred + dt * nu * lap_u, vel_pred)
 
-    # 4. free surface and source
+    # densities: reference ρ0, or the FDS-smoothed ρ̃ and neighbour-averaged wall values (multiphase)
+    rho0 = phys.rho[phase]
+    kappa0 = 1.0 / (rho0 * phys.cs[phase] ** 2)
+    if sch.multiphase:
+        gas = fluid & jnp.isin(phase, jnp.array(model.gas_phases, dtype=jnp.int32))
+        rho_fluid = mp.smoothed_density(pairs, rho0, fluid, model.re_n)
+        rho_wall = mp.wall_density(pairs, rho0, fluid, model.re_n, rho0)
+        rho = jnp.where(fluid, rho_fluid, rho_wall)
+        kappa_wall = mp.wall_density(pairs, kappa0, fluid, model.re_n, kappa0)
+        kappa = jnp.where(fluid, kappa0, jnp.where(member, kappa_wall, 0.0))
+    else:
+        gas = jnp.zeros_like(fluid)
+        rho = rho0
+        kappa = jnp.where(member, kappa0, 0.0)
+
+    # 4. free surface (against void: an expanded gas is not a free surface) and source
     n_small = ops.number_density(pairs, model.re_n, active)
     lopsided = ops.asymmetry(pairs, model.re_n, model.n0_n, active) > sch.surface_asymmetry
-    surface = member & (n_small < sch.surface_beta * model.n0_n) & (
-        lopsided | (n_small < sch.surface_beta_low * model.n0_n)
-    )
+    sparse = (n_small < sch.surface_beta_low * model.n0_n) & ~gas
+    surface = member & (n_small < sch.surface_beta * model.n0_n) & (lopsided | sparse)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
     if sch.source == "hs":
         dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
         dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
-        source = ppe.source_hs(dndt_star, n_ppe, dndt_now, model.n0_ppe, dt, sch.ecs)
+        n_ref = None
+        if sch.multiphase and sch.ecs:
+            band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
+                                         phys.ecs_bounds)
+            n_ref = jnp.where(gas, band, model.n0_ppe)
+        source = ppe.source_hs(dndt_star, n_ppe, dndt_now, model.n0_ppe, dt, sch.ecs, n_ref)
     else:
         source = ppe.source_standard(n_ppe, model.n0_ppe, dt, sch.relaxation)
 
@@ -152,8 +177,6 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
             pairs, model.re_ppe, member
         )
-    rho = phys.rho[phase]
-    kappa = jnp.where(member, 1.0 / (rho * phys.cs[phase] ** 2), 0.0)
     system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt)
     sol = ppe.solve(system, pairs.j, state.p, model.solver)
     p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
@@ -195,12 +218,15 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         n_left=state.n_left + jnp.sum(left).astype(jnp.int32),
         anchor=anchor,
     )
-    interior = fluid & ~surface
+    area = model.l0**2 * model.n0_ppe / jnp.maximum(n_ppe, 1e-12)
+    interior = fluid & ~gas & ~surface
     n_interior = jnp.sum(interior)
     speed = jnp.sqrt(jnp.sum(vel_new**2, axis=0))
     rec = StepRecord(
         time=new.time,
         probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
+        regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
+        phase_area=mp.phase_areas(n_ppe, phase, fluid_new, model.n0_ppe, model.l0, model.n_phases),
         front=surge_front(pos_new, fluid_new),
         cg_iters=sol.iters,
         residual=sol.residual,

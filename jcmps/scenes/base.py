@@ -9,7 +9,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..config import ConfigError, Phase, RunOptions
-from ..probes import Probe
+from ..probes import Probe, RegionProbe
 
 
 @dataclass
@@ -25,6 +25,9 @@ class SceneSetup:
         u_ref: velocity scale for the time step (Δt = courant · l0 / u_ref).
         gravity: (gx, gy) [m/s²].
         scales: named reference scales (e.g. ``H`` for t* = t √(g/H)) used by validation and plots.
+        regions: region probes (gas pockets: mean pressure and area of one phase in a box).
+        ecs_bounds: default (δ_min, δ_max) widening of the gas ECS band.
+        dt_max: a scene's own cap on Δt (e.g. a fraction of an oscillation period).
     """
 
     pos: np.ndarray
@@ -39,17 +42,22 @@ class SceneSetup:
     phase: np.ndarray | None = None
     vel: np.ndarray | None = None
     scales: dict[str, float] = field(default_factory=dict)
+    regions: tuple[RegionProbe, ...] = ()
+    ecs_bounds: tuple[float, float] = (0.0, 0.0)
+    dt_max: float = float("inf")
 
 
 @dataclass(frozen=True)
 class SceneSpec:
-    """A registered scene: its parameter dataclass, builder, default run options and a one-line description."""
+    """A registered scene: its parameter dataclass, builder, default run options, default scheme switches (a
+    TOML ``[scheme]`` table overrides them) and a one-line description."""
 
     name: str
     params: type
     build: Callable[[Any], SceneSetup]
     run: RunOptions
     description: str
+    scheme: dict[str, Any] = field(default_factory=dict)
 
     def parameters(self) -> list[tuple[str, Any, str]]:
         """(name, default, help) of every scene parameter."""

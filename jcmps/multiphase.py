@@ -1,0 +1,78 @@
+"""Multiphase terms: first-order density smoothing (FDS), the gas ECS band and phase volumes.
+
+All of them are compiled only when ``Scheme.multiphase`` is on; a single-phase scene traces none of this.
+
+* **FDS** (density smoothing at the interface, [recon]): at a fluid particle with neighbours of another phase,
+  ρ̃_i is the value at r_i of the first-order moving-least-squares fit ρ ≈ a + b·(r − r_i) to the reference
+  densities ρ0_j of i and its fluid neighbours, weights W = (1 − r/re)². Where the 3 × 3 moment matrix is
+  ill-conditioned the zeroth-order (Shepard) average Σ W ρ0_j / Σ W is used. ρ̃ is clipped to the range of the
+  neighbourhood's densities. Mass and ρ0 of each particle are unchanged; ρ̃ enters the variable-density Laplacian
+  weight 2/(ρ̃_i + ρ̃_j) and the pressure acceleration −∇p/ρ̃_i.
+* **Gas ECS** ([paper: idea; recon: form]): the admissible number density of a gas particle is the band
+  n_min,i = n0 (1 + κ_i p̂_min,i)(1 − δ_min), n_max,i = n0 (1 + κ_i p̂_max,i)(1 + δ_max), with p̂_min/max the
+  smallest/largest p^k over i and its neighbours and κ = 1/(ρ0 Cs²). ECS acts only outside the band, against the
+  violated edge (``jcmps.ppe.ecs`` with n_ref = that edge), so it is continuous in δ_min, δ_max and in Cs.
+* **Phase area**: the area (2D volume) of a particle is l0² n0 / n_i; summed per phase it tracks each phase's volume.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import operators as ops
+
+
+def smoothed_density(pairs: ops.Pairs, rho0, fluid, re: float):
+    """FDS density ρ̃ (N,): MLS first-order fit of ρ0 over i and its fluid neighbours, Shepard fallback.
+
+    Particles without a neighbour of another phase keep ρ0 exactly (the fit of a constant is that constant).
+    """
+    m = ops.within(pairs, re, fluid)
+    w = jnp.where(m, (1.0 - pairs.r / re) ** 2, 0.0)
+    rj = rho0[pairs.j]
+    x, y = pairs.dx, pairs.dy
+    # moments including the particle itself (r = 0, W = 1)
+    s0 = 1.0 + jnp.sum(w, 1)
+    sx, sy = jnp.sum(w * x, 1), jnp.sum(w * y, 1)
+    sxx, sxy, syy = jnp.sum(w * x * x, 1), jnp.sum(w * x * y, 1), jnp.sum(w * y * y, 1)
+    f0 = rho0 + jnp.sum(w * rj, 1)
+    fx, fy = jnp.sum(w * x * rj, 1), jnp.sum(w * y * rj, 1)
+    # a = value at r_i from the 3x3 normal equations [[s0, sx, sy], [sx, sxx, sxy], [sy, sxy, syy]]
+    c00 = sxx * syy - sxy * sxy
+    c01 = -(sx * syy - sxy * sy)
+    c02 = sx * sxy - sxx * sy
+    det = s0 * c00 + sx * c01 + sy * c02
+    scale = s0 * jnp.maximum(c00, 1e-300)
+    good = (det > 1e-3 * scale) & (s0 > 3.0)
+    safe = jnp.where(good, det, 1.0)
+    mls = (c00 * f0 + c01 * fx + c02 * fy) / safe
+    shepard = f0 / s0
+    lo = jnp.minimum(rho0, jnp.min(jnp.where(m, rj, jnp.inf), 1))
+    hi = jnp.maximum(rho0, jnp.max(jnp.where(m, rj, -jnp.inf), 1))
+    mixed = jnp.any(m & (rj != rho0[:, None]), axis=1)
+    smooth = jnp.clip(jnp.where(good, mls, shepard), lo, hi)
+    return jnp.where(mixed & fluid, smooth, rho0)
+
+
+def wall_density(pairs: ops.Pairs, rho0, fluid, re: float, default):
+    """Density of wall particles: Shepard average of their fluid neighbours' ρ0 (``default`` if none)."""
+    m = ops.within(pairs, re, fluid)
+    w = jnp.where(m, (1.0 - pairs.r / re) ** 2, 0.0)
+    total = jnp.sum(w, 1)
+    return jnp.where(total > 0, jnp.sum(w * rho0[pairs.j], 1) / jnp.where(total > 0, total, 1.0), default)
+
+
+def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, kappa, n0: float, bounds):
+    """The band edge a gas particle's number density is compensated towards (n itself inside the band)."""
+    m = ops.within(pairs, re, member)
+    p_min = jnp.minimum(p_old, jnp.min(jnp.where(m, p_old[pairs.j], jnp.inf), 1))
+    p_max = jnp.maximum(p_old, jnp.max(jnp.where(m, p_old[pairs.j], -jnp.inf), 1))
+    n_min = n0 * (1.0 + kappa * p_min) * (1.0 - bounds[0])
+    n_max = n0 * (1.0 + kappa * p_max) * (1.0 + bounds[1])
+    return jnp.where(n > n_max, n_max, jnp.where(n < n_min, n_min, n))
+
+
+def phase_areas(n, phase, fluid, n0: float, l0: float, n_phases: int):
+    """(n_phases,) area of each phase, Σ l0² n0 / n_i over its particles."""
+    a = jnp.where(fluid, l0 * l0 * n0 / jnp.maximum(n, 1e-12 * n0), 0.0)
+    return jnp.stack([jnp.sum(jnp.where(phase == k, a, 0.0)) for k in range(n_phases)])

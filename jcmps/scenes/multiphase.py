@@ -1,0 +1,151 @@
+"""Liquid–gas scenes: the liquid piston on a gas layer and the two-layer tank.
+
+Phase 0 is the liquid, phase 1 the gas. Both scenes compile the multiphase terms (``scheme.multiphase = true``) and
+keep negative gauge pressures (a gas expands below the ambient pressure).
+
+* ``piston``: a closed-bottom channel of width W holds a gas layer of thickness e0 under a liquid column of height
+  h with a free surface on top. The liquid starts with a downward speed v0 (gravity off by default: no
+  Rayleigh–Taylor instability of the heavy-over-light interface). Small oscillations have
+  ω² = ρ_g Cs_g² / (ρ_l h e0) (linear EOS); at first contact a struck gas column carries the acoustic jump ρ_g Cs_g v0.
+* ``two_layer``: a closed tank with liquid of depth h under gas filling the rest: no free surface at all, so no
+  Dirichlet row; the gas compressibility keeps the system definite.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import ConfigError, Phase, RunOptions
+from ..particles import FLUID
+from ..probes import Probe, RegionProbe
+from . import geometry
+from .base import SceneSetup, SceneSpec, param, positive, register
+
+MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False}
+
+
+def _phases(p) -> tuple[Phase, ...]:
+    liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
+    gas = Phase("gas", p.rho_gas, p.nu_gas, p.cs_gas, gas=True)
+    liquid.validate("params.liquid")
+    gas.validate("params.gas")
+    return liquid, gas
+
+
+def _layer(x0, y0, width, height, l0, phase):
+    pos, kind = geometry.fluid_block(x0, y0, width, height, l0)
+    return pos, kind, np.full(pos.shape[1], phase, np.int32)
+
+
+@dataclass(frozen=True)
+class PistonParams:
+    l0: float = param(0.0025, "particle spacing [m]")
+    width: float = param(0.05, "channel width W [m]")
+    gas_thickness: float = param(0.05, "gas layer thickness e0 [m]")
+    liquid_height: float = param(0.1, "liquid column height h [m]")
+    v0: float = param(0.05, "initial downward speed of the liquid [m/s]")
+    gravity: float = param(0.0, "gravitational acceleration [m/s^2]")
+    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
+    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
+    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
+    rho_gas: float = param(1.2, "gas density [kg/m^3]")
+    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
+    cs_gas: float = param(340.0, "gas sound speed [m/s]")
+    steps_per_period: float = param(200.0, "time steps per oscillation period (sets dt_max)")
+
+
+def piston_omega(p: PistonParams) -> float:
+    """ω = √(ρ_g Cs_g² / (ρ_l h e0))."""
+    return math.sqrt(p.rho_gas * p.cs_gas**2 / (p.rho_liquid * p.liquid_height * p.gas_thickness))
+
+
+def build_piston(p: PistonParams) -> SceneSetup:
+    positive("l0", p.l0)
+    positive("gas_thickness", p.gas_thickness)
+    positive("liquid_height", p.liquid_height)
+    positive("steps_per_period", p.steps_per_period)
+    phases = _phases(p)
+    height = p.gas_thickness + p.liquid_height
+    tank_height = height + 0.5 * p.liquid_height
+    gas = _layer(0.0, 0.0, p.width, p.gas_thickness, p.l0, 1)
+    liquid = _layer(0.0, p.gas_thickness, p.width, p.liquid_height, p.l0, 0)
+    walls_pos, walls_kind = geometry.tank(p.width, _snap(tank_height, p.l0), p.l0)
+    pos = np.concatenate([walls_pos, gas[0], liquid[0]], axis=1)
+    kind = np.concatenate([walls_kind, gas[1], liquid[1]])
+    phase = np.concatenate([np.zeros(len(walls_kind), np.int32), gas[2], liquid[2]])
+    vel = np.zeros_like(pos)
+    vel[1, (kind == FLUID) & (phase == 0)] = -p.v0
+    omega = piston_omega(p)
+    period = 2 * math.pi / omega
+    probes = (Probe("gas_mid", p.width / 2, p.gas_thickness / 2, 2 * p.l0),
+              Probe("bottom", p.width / 2, 0.0, 2 * p.l0))
+    regions = (RegionProbe("gas", -p.l0, -p.l0, p.width + p.l0, tank_height, 1),)
+    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=phases, probes=probes, regions=regions,
+        lower=(-pad, -pad), upper=(p.width + pad, tank_height + 0.5 * p.liquid_height),
+        u_ref=max(abs(p.v0), 1e-3), gravity=(0.0, -p.gravity), dt_max=period / p.steps_per_period,
+        scales={"omega": omega, "period": period, "jump": p.rho_gas * p.cs_gas * p.v0},
+    )
+
+
+def _snap(length: float, l0: float) -> float:
+    """Round a length up to a whole multiple of l0."""
+    return math.ceil(length / l0 - 1e-9) * l0
+
+
+@dataclass(frozen=True)
+class TwoLayerParams:
+    l0: float = param(0.01, "particle spacing [m]")
+    width: float = param(0.2, "tank width [m]")
+    tank_height: float = param(0.4, "closed tank height [m]")
+    liquid_depth: float = param(0.2, "liquid depth h [m]")
+    gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
+    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
+    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
+    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
+    rho_gas: float = param(1.2, "gas density [kg/m^3]")
+    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
+    cs_gas: float = param(340.0, "gas sound speed [m/s]")
+
+
+def build_two_layer(p: TwoLayerParams) -> SceneSetup:
+    positive("l0", p.l0)
+    positive("liquid_depth", p.liquid_depth)
+    if p.liquid_depth >= p.tank_height:
+        raise ConfigError(f"params.liquid_depth = {p.liquid_depth} must be below tank_height = {p.tank_height}")
+    phases = _phases(p)
+    liquid = _layer(0.0, 0.0, p.width, p.liquid_depth, p.l0, 0)
+    gas = _layer(0.0, p.liquid_depth, p.width, p.tank_height - p.liquid_depth, p.l0, 1)
+    walls_pos, walls_kind = geometry.tank(p.width, p.tank_height, p.l0, closed_top=True)
+    pos = np.concatenate([walls_pos, liquid[0], gas[0]], axis=1)
+    kind = np.concatenate([walls_kind, liquid[1], gas[1]])
+    phase = np.concatenate([np.zeros(len(walls_kind), np.int32), liquid[2], gas[2]])
+    probes = (Probe("bottom", p.width / 2, 0.0, 2 * p.l0),
+              Probe("interface", p.width / 2, p.liquid_depth, 2 * p.l0),
+              Probe("top", p.width / 2, p.tank_height, 2 * p.l0))
+    regions = (RegionProbe("gas", -p.l0, -p.l0, p.width + p.l0, p.tank_height + p.l0, 1),)
+    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes, regions=regions,
+        lower=(-pad, -pad), upper=(p.width + pad, p.tank_height + pad),
+        u_ref=math.sqrt(2 * p.gravity * p.liquid_depth), gravity=(0.0, -p.gravity),
+        scales={"H": p.liquid_depth},
+    )
+
+
+register(
+    SceneSpec(
+        "piston", PistonParams, build_piston, RunOptions(t_end=0.15, output_interval=0.01, chunk_steps=200),
+        "liquid column on a gas layer in a closed channel; omega^2 = rho_g Cs^2 / (rho_l h e0)", MULTIPHASE,
+    )
+)
+register(
+    SceneSpec(
+        "two_layer", TwoLayerParams, build_two_layer, RunOptions(t_end=0.5, courant=0.1, output_interval=0.05),
+        "gas over liquid in a closed tank (no free surface)", MULTIPHASE,
+    )
+)
