@@ -126,8 +126,9 @@ def neighborhood_min(phi, pairs: Pairs, re: float, include=None):
     return jnp.minimum(phi, jnp.min(jnp.where(m, phi[pairs.j], jnp.inf), axis=1))
 
 
-def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", include=None, corr=None):
-    """Particle gradient ⟨∇φ⟩_i.
+def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", include=None, corr=None,
+             pair_scale=None):
+    """Particle gradient ⟨∇φ⟩_i (or ⟨s ∇φ⟩_i with a per-pair factor s_ij = ``pair_scale``, e.g. 2/(ρ_i + ρ_j)).
 
     Uncorrected: (d/n0) Σ_j Φ_ij r_ij w_ij / r², corrected (GC): (1/n0) Σ_j Φ_ij w_ij C_i r_ij / r², with
         ``form="standard"``:   Φ_ij = φ_j − φ̂_i          (Koshizuka et al. 1998; repulsive)
@@ -157,6 +158,8 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
             raise ValueError(f"unknown gradient form {form!r}")
     w = jnp.where(m, weight(pairs.r, re), 0.0)
     f = big * w / pairs.r**2
+    if pair_scale is not None:
+        f = f * pair_scale
     gx = jnp.sum(f * pairs.dx, axis=1) / n0
     gy = jnp.sum(f * pairs.dy, axis=1) / n0
     if corr is None:

@@ -7,7 +7,8 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 3. viscosity:         u* = u' + Δt ν ⟨∇²u^k⟩                           (standard Laplacian, no-slip walls)
 4. source:            S = (1/n0)(Dn/Dt)*[u*] + ECS[n*, (Dn/Dt)[u^k]]   (or the standard γ(n* − n0)/(n0 Δt))
 5. PPE:               −⟨∇·((1/ρ)∇p)⟩ + κ p/Δt² = S/Δt + κ p^k/Δt²,  p = 0 on the free surface
-6. projection:        u^{k+1} = u* − (Δt/ρ)⟨∇p^{k+1}⟩                  (standard or symmetric gradient, optional GC);
+6. projection:        u^{k+1} = u* − Δt⟨(1/ρ)∇p^{k+1}⟩                 (standard or symmetric gradient, optional GC;
+                      multiphase: pair density 2/(ρ̃_i + ρ̃_j) inside the sum, as in the PPE Laplacian);
                       dummy particles enter the gradient with the pressure of their wall particle extrapolated
                       hydrostatically, p_d = p_w + ρ g·(r_d − r_w), so a wall's stencil is as full as the interior's
 7. collision (opt.):  pairwise impulse for approaching pairs closer than 0.5 l0
@@ -188,8 +189,14 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         dummy, p[anchor] + rho[anchor] * (phys.gravity @ (pos_star - pos_star[:, anchor])), p
     )
     corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
-    grad_p = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr)
-    vel_new = jnp.where(fluid, vel_star - dt * grad_p / rho, vel)
+    if sch.multiphase:
+        # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
+        rho_all = jnp.where(dummy, rho[anchor], rho)
+        pair_inv_rho = 2.0 / (rho_all[:, None] + rho_all[pairs.j])
+        accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr, pair_inv_rho)
+    else:
+        accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr) / rho
+    vel_new = jnp.where(fluid, vel_star - dt * accel, vel)
 
     # 7. collision
     if sch.collision:

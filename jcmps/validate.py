@@ -8,6 +8,10 @@
   ρ g H; drift between the third and fourth quarters; fluctuation (standard deviation) reported.
 * ``dambreak_ko``: surge front Z = x/L against Koshizuka & Oka's (1996) own MPS result, RMS |ΔZ| for T ≤ 3
   (T = t √(2g/L)); the RMS against their experiment is reported beside it, not tuned to.
+* ``piston``: a liquid column on a gas layer in a closed channel; period of the gas pressure against
+  2π/ω, ω² = ρ_g Cs_g²/(ρ_l h e0), at l0 = 5, 2.5, 1.25 mm (e0/l0 = 10, 20, 40).
+* ``gas_column``: the same channel, the liquid striking at V = 1 m/s with Δt resolving the gas acoustics; the
+  pressure behind the acoustic front at mid-height against ρ_g Cs_g V.
 * ``dambreak_lobovsky``: far-wall sensors 1 and 2 against the measured run of Lobovsky et al. (2014): peak p*
   and its time t* (raw probe signal), and the fraction of the sensor-2 history inside the measured 2.5–97.5 %
   band, t* ∈ [2, 6], both for the raw signal and for a centred moving average over Δt* = 0.02 (3.5 ms at
@@ -176,10 +180,89 @@ def dambreak_lobovsky(overrides=None, out_dir: Path | None = None, tolerance: fl
     return out
 
 
+def oscillation_period(t, x) -> float:
+    """Mean period of x(t) from its upward crossings of its mean, each located by linear interpolation."""
+    y = np.asarray(x) - np.mean(x)
+    k = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    if len(k) < 2:
+        return float("nan")
+    tc = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
+    return float(np.mean(np.diff(tc)))
+
+
+PISTON_RESOLUTIONS = (0.005, 0.0025, 0.00125)
+
+
+def piston(overrides=None, out_dir: Path | None = None, tolerance: float = 0.03) -> dict[str, Any]:
+    """Liquid piston on a gas layer: oscillation period of the gas pressure vs 2π/ω at three resolutions."""
+    rows, curves = [], []
+    n_particles = 0
+    for l0 in PISTON_RESOLUTIONS:
+        sim = _sim("piston", [f"l0={l0}", "v0=0.005", "run.t_end=0.12", "run.progress=false"], overrides)
+        res = sim.run()
+        t, p = res.probe("gas")
+        T = oscillation_period(t, p)
+        T_ref = sim.setup.scales["period"]
+        _, area_gas = res.phase_area("gas")
+        rows.append({"l0": l0, "e0_over_l0": sim.config.params.gas_thickness / l0, "period_s": T,
+                     "period_ref_s": T_ref, "rel_error": abs(T / T_ref - 1),
+                     "gas_area_change": float(np.max(np.abs(area_gas / area_gas[0] - 1))),
+                     "max_speed": float(np.max(res.records.max_speed)), "wall_s": round(res.wall_s, 2),
+                     "n_particles": sim.n_particles})
+        curves.append((t / T_ref, p, f"l0 = {l0:g} m", "line"))
+        n_particles = sim.n_particles
+    errors = [r["rel_error"] for r in rows]
+    if out_dir:
+        plotting.comparison(curves, Path(out_dir) / "piston.png", "t / T_theory", "gas pressure [Pa]",
+                            "Liquid piston on a gas layer: gas pressure")
+    return {
+        "metric": "relative error of the oscillation period vs 2 pi / omega, finest resolution",
+        "value": errors[-1],
+        "tolerance": tolerance,
+        "passed": bool(errors[-1] <= tolerance and errors[-1] < errors[0]),
+        "resolutions": rows,
+        "n_particles": n_particles,
+    }
+
+
+def gas_column(overrides=None, out_dir: Path | None = None, tolerance: float = 0.10) -> dict[str, Any]:
+    """A gas layer struck by a liquid column at speed V: the pressure behind the acoustic front vs ρ_g Cs_g V."""
+    sim = _sim("piston", ["v0=1.0", "run.dt=2e-6", "run.t_end=3e-4", "run.output_interval=0", "run.progress=false"],
+               overrides)
+    res = sim.run()
+    prm = sim.config.params
+    t, p = res.probe("gas_mid")
+    transit = prm.gas_thickness / prm.cs_gas
+    # the front passes the mid-height probe at 0.5 transit; the reflection from the bottom returns at 1.5
+    window = (t >= 0.65 * transit) & (t <= 1.25 * transit)
+    jump = float(np.median(p[window]))
+    ref = sim.setup.scales["jump"]
+    err = abs(jump / ref - 1)
+    if out_dir:
+        _, pb = res.probe("bottom")
+        plotting.comparison(
+            [(t / transit, p / ref, "gas, mid-height", "line"), (t / transit, pb / ref, "gas, bottom wall", "line")],
+            Path(out_dir) / "gas_column.png", "t Cs_g / e0", "p / (rho_g Cs_g V)",
+            "Gas column struck at speed V",
+        )
+    return {
+        "metric": "relative error of the pressure jump behind the acoustic front vs rho_g Cs_g V",
+        "value": err,
+        "tolerance": tolerance,
+        "passed": bool(err <= tolerance),
+        "jump_pa": jump,
+        "reference_pa": ref,
+        "acoustic_number": sim.limits()["acoustic"],
+        "n_particles": sim.n_particles,
+    }
+
+
 CASES: dict[str, Callable[..., dict[str, Any]]] = {
     "hydrostatic": hydrostatic,
     "dambreak_ko": dambreak_ko,
     "dambreak_lobovsky": dambreak_lobovsky,
+    "piston": piston,
+    "gas_column": gas_column,
 }
 
 

@@ -24,7 +24,16 @@ from ..probes import Probe, RegionProbe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
 
-MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False}
+MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "difference"}
+
+
+def _ecs_bounds(p) -> tuple[float, float]:
+    """(δ_min, δ_max): n_min = n0(1 + κ p_min)(1 − δ_min) ≤ n_max = n0(1 + κ p_max)(1 + δ_max) needs both ≥ 0."""
+    if not (0.0 <= p.ecs_band_min < 1.0):
+        raise ConfigError(f"params.ecs_band_min must be in [0, 1) (else n_min > n_max), got {p.ecs_band_min!r}")
+    if not (p.ecs_band_max >= 0.0):
+        raise ConfigError(f"params.ecs_band_max must be >= 0 (else n_min > n_max), got {p.ecs_band_max!r}")
+    return (p.ecs_band_min, p.ecs_band_max)
 
 
 def _phases(p) -> tuple[Phase, ...]:
@@ -42,6 +51,8 @@ def _layer(x0, y0, width, height, l0, phase):
 
 @dataclass(frozen=True)
 class PistonParams:
+    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
+    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
     l0: float = param(0.0025, "particle spacing [m]")
     width: float = param(0.05, "channel width W [m]")
     gas_thickness: float = param(0.05, "gas layer thickness e0 [m]")
@@ -88,6 +99,7 @@ def build_piston(p: PistonParams) -> SceneSetup:
         pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=phases, probes=probes, regions=regions,
         lower=(-pad, -pad), upper=(p.width + pad, tank_height + 0.5 * p.liquid_height),
         u_ref=max(abs(p.v0), 1e-3), gravity=(0.0, -p.gravity), dt_max=period / p.steps_per_period,
+        ecs_bounds=_ecs_bounds(p),
         scales={"omega": omega, "period": period, "jump": p.rho_gas * p.cs_gas * p.v0},
     )
 
@@ -99,6 +111,8 @@ def _snap(length: float, l0: float) -> float:
 
 @dataclass(frozen=True)
 class TwoLayerParams:
+    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
+    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
     l0: float = param(0.01, "particle spacing [m]")
     width: float = param(0.2, "tank width [m]")
     tank_height: float = param(0.4, "closed tank height [m]")
@@ -133,7 +147,7 @@ def build_two_layer(p: TwoLayerParams) -> SceneSetup:
         pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes, regions=regions,
         lower=(-pad, -pad), upper=(p.width + pad, p.tank_height + pad),
         u_ref=math.sqrt(2 * p.gravity * p.liquid_depth), gravity=(0.0, -p.gravity),
-        scales={"H": p.liquid_depth},
+        scales={"H": p.liquid_depth}, ecs_bounds=_ecs_bounds(p),
     )
 
 

@@ -1,0 +1,86 @@
+"""Liquid and gas in one PPE: the piston frequency, the acoustic jump of a struck gas column, FDS and the gas ECS."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcmps import multiphase as mp, neighbors, operators as ops
+from jcmps.config import ConfigError
+from jcmps.scenes.geometry import block
+from jcmps.simulation import Simulation, load_config
+from jcmps.validate import gas_column, oscillation_period
+
+
+def _pairs(nx=16, ny=16, re=2.1):
+    pos = jnp.asarray(block(0.0, 0.0, nx, ny, 1.0))
+    grid = neighbors.make_grid((-1, -1), (nx + 1, ny + 1), 3.1, 1.0, 3.1)
+    nl = neighbors.build(pos, jnp.ones(pos.shape[1], bool), grid, 3.1)
+    return pos, ops.pair_geometry(pos, nl.idx)
+
+
+def test_fds_is_exact_for_linear_density_and_leaves_pure_phases_alone():
+    pos, pairs = _pairs()
+    fluid = jnp.ones(pos.shape[1], bool)
+    # a linear density field is reproduced exactly by the first-order fit (interior particles)
+    rho_lin = 500.0 + 20.0 * pos[0] + 5.0 * pos[1]
+    sm = mp.smoothed_density(pairs, rho_lin, fluid, 2.1)
+    interior = (pos[0] > 3) & (pos[0] < 12) & (pos[1] > 3) & (pos[1] < 12)
+    np.testing.assert_allclose(np.asarray(sm)[np.asarray(interior)], np.asarray(rho_lin)[np.asarray(interior)],
+                               rtol=1e-10)
+    # a sharp 1000:1.2 interface is smoothed within the neighbourhood only, and stays within the phase range
+    rho_step = jnp.where(pos[1] < 8, 1000.0, 1.2)
+    sm = np.asarray(mp.smoothed_density(pairs, rho_step, fluid, 2.1))
+    y = np.asarray(pos[1])
+    far = np.abs(y - 8) > 2.5
+    np.testing.assert_array_equal(sm[far], np.asarray(rho_step)[far])
+    near = np.abs(y - 8) < 1
+    assert np.all((sm[near] > 1.2) & (sm[near] < 1000.0))
+    assert sm.min() >= 1.2 and sm.max() <= 1000.0
+
+
+def test_gas_ecs_band_is_inactive_inside_and_continuous_at_the_edges():
+    pos, pairs = _pairs(8, 8)
+    member = jnp.ones(pos.shape[1], bool)
+    kappa = jnp.full(pos.shape[1], 1.0 / (1.2 * 340.0**2))
+    p_old = jnp.full(pos.shape[1], 1000.0)
+    n0 = 18.9764
+    n_th = n0 * (1 + kappa[0] * 1000.0)
+    bounds = jnp.array([0.01, 0.02])
+    for n_val, expect in ((n_th, n_th), (n_th * 1.005, n_th * 1.005), (n_th * 1.05, n_th * 1.02),
+                          (n_th * 0.95, n_th * 0.99)):
+        ref = mp.ecs_band_reference(jnp.full(pos.shape[1], n_val), p_old, pairs, 2.1, member, kappa, n0, bounds)
+        assert float(ref[0]) == pytest.approx(float(expect), rel=1e-12)
+
+
+def test_piston_period_matches_the_gas_spring():
+    """omega^2 = rho_g Cs^2 / (rho_l h e0) within 3 % at e0/l0 = 20 (1:833 density ratio)."""
+    sim = Simulation(load_config("piston", ["l0=0.0025", "v0=0.005", "run.t_end=0.12", "run.progress=false"]))
+    res = sim.run()
+    t, p = res.probe("gas")
+    T = oscillation_period(t, p)
+    assert abs(T / sim.setup.scales["period"] - 1) < 0.03
+    # the pressure amplitude is rho_l h omega v0 (the liquid column's momentum against the spring)
+    amp = 0.5 * (p.max() - p.min())
+    prm = sim.config.params
+    assert amp == pytest.approx(prm.rho_liquid * prm.liquid_height * sim.setup.scales["omega"] * prm.v0, rel=0.1)
+    assert np.all(res.records.converged)
+    _, area = res.phase_area("liquid")
+    assert np.max(np.abs(area / area[0] - 1)) < 0.01
+
+
+def test_struck_gas_column_jump():
+    res = gas_column()
+    assert res["passed"], res
+
+
+def test_multiphase_input_errors():
+    with pytest.raises(ConfigError, match="params.gas.cs"):
+        Simulation(load_config("piston", ["cs_gas=-1"]))
+    with pytest.raises(ConfigError, match="params.gas.rho"):
+        Simulation(load_config("piston", ["rho_gas=0"]))
+    with pytest.raises(ConfigError, match="params.ecs_band_min"):
+        Simulation(load_config("piston", ["ecs_band_min=-0.1"]))
+    with pytest.raises(ConfigError, match="scheme.multiphase"):
+        Simulation(load_config("piston", ["scheme.multiphase=false"]))
