@@ -308,7 +308,7 @@ class Simulation:
         try:
             for c in range(n_chunks):
                 new_state, rec = self._chunk(state, chunk)
-                bad = _first_bad_step(rec, cfg.solver)
+                bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt)
                 if bad is not None:
                     step_no, why = bad
                     status, message = "failed", f"step {int(state.step) + step_no + 1}: {why}"
@@ -358,16 +358,21 @@ class Simulation:
             self.model = self.model.with_grid(g.with_capacity(cells, width))
 
 
-def _first_bad_step(rec: StepRecord, solver: SolverOptions) -> tuple[int, str] | None:
-    """The first step of a chunk that is non-finite or whose PPE failed (when the solver stops on failure)."""
+def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float) -> tuple[int, str] | None:
+    """The first step of a chunk that is non-finite, where a fluid particle moves more than l0 in one step
+    (speed above ``speed_limit`` = l0/Δt: a blow-up), or whose PPE failed (when the solver stops on failure)."""
     bad_finite = ~np.asarray(rec.finite)
+    bad_speed = np.asarray(rec.max_speed) > speed_limit
     bad_ppe = ~np.asarray(rec.converged) if solver.stop_on_failure else np.zeros_like(bad_finite)
-    bad = bad_finite | bad_ppe
+    bad = bad_finite | bad_speed | bad_ppe
     if not bad.any():
         return None
     k = int(np.argmax(bad))
     if bad_finite[k]:
         return k, "non-finite pressure or positions (blow-up)"
+    if bad_speed[k]:
+        return k, (f"fluid particle {int(rec.fastest[k])} moves at {float(rec.max_speed[k]):.3g} m/s, more than l0 per "
+                   f"step (limit {speed_limit:.3g} m/s): blow-up")
     return k, (f"the PPE did not converge (relative residual {float(rec.residual[k]):.3g} after "
                f"{int(rec.cg_iters[k])} iterations, tolerance {solver.tol:g})")
 

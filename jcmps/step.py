@@ -93,6 +93,7 @@ class StepRecord(NamedTuple):
     n_fluid: jax.Array
     mean_n_ratio: jax.Array  # mean n_i / n0 over interior liquid particles
     max_speed: jax.Array
+    fastest: jax.Array  # index of the fastest fluid particle
     finite: jax.Array
     cell_overflow: jax.Array
     list_overflow: jax.Array
@@ -242,6 +243,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         n_fluid=jnp.sum(fluid_new).astype(jnp.int32),
         mean_n_ratio=jnp.sum(jnp.where(interior, n_small, 0.0)) / jnp.maximum(n_interior, 1) / model.n0_n,
         max_speed=jnp.max(jnp.where(fluid_new, speed, 0.0)),
+        fastest=jnp.argmax(jnp.where(fluid_new, speed, 0.0)).astype(jnp.int32),
         finite=jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_new)),
         cell_overflow=nl.cell_overflow,
         list_overflow=nl.list_overflow,

@@ -162,3 +162,21 @@ def test_state_layout_is_static():
     assert s.pos.shape == (2, s.capacity) and s.pos.dtype == jnp.float64
     s2, _ = run_chunk(s, sim.physics, sim.model, 2)
     assert jnp.all(s2.kind[s.kind == INACTIVE] == INACTIVE)
+
+
+def test_blow_up_is_detected_named_and_output_stops_at_last_good_chunk(tmp_path):
+    """An enormous time step (past the refusal limit, forced) blows up; the run stops naming step and cause."""
+    out = tmp_path / "blow.h5"
+    cfg = load_config("dam_break_ko", ["run.progress=false", "run.t_end=0.5", "run.chunk_steps=5",
+                                       "run.output_interval=0", "run.max_courant=10", "run.courant=6"])
+    sim = Simulation(cfg)
+    with pytest.raises(jcmps.SimulationError, match=r"step \d+: .*(blow-up|did not converge)") as err:
+        sim.run(out=out)
+    good = err.value.result.records
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "failed"
+        assert "step" in f.attrs["message"]
+        p = f["probes/sensor1/pressure"][()]
+        assert len(p) == len(good.time)
+        assert np.all(np.isfinite(p))
+        assert np.all(np.isfinite(f["snapshots/p"][()]))
