@@ -2,7 +2,7 @@
 
 A pressure sensor at point c with radius R reports the weighted mean of the pressure of fluid and wall particles
 within R, weights (1 − |r − c|/R); it reports 0 where no such particle is within R (no water, no load).
-The surge front is the largest x of any active fluid particle (the leading edge of a dam-break surge).
+The surge front is the largest x of any active liquid particle (the leading edge of a dam-break surge).
 A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box and their
 area Σ l0² n0/n_i (the trapped volume per unit span in 2D).
 """
@@ -37,9 +37,9 @@ def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure):
     return jnp.stack(out)
 
 
-def surge_front(pos, fluid):
-    """Largest x of the active fluid particles."""
-    return jnp.max(jnp.where(fluid, pos[0], -jnp.inf))
+def surge_front(pos, liquid):
+    """Largest x of the active liquid particles."""
+    return jnp.max(jnp.where(liquid, pos[0], -jnp.inf))
 
 
 @dataclass(frozen=True)

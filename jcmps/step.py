@@ -235,7 +235,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
         regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
         phase_area=mp.phase_areas(n_ppe, phase, fluid_new, model.n0_ppe, model.l0, model.n_phases),
-        front=surge_front(pos_new, fluid_new),
+        front=surge_front(pos_new, fluid_new & ~gas),
         cg_iters=sol.iters,
         residual=sol.residual,
         initial_residual=sol.initial_residual,

@@ -7,6 +7,8 @@ lies half a spacing behind each face and the dummy layers behind it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..config import ConfigError
@@ -14,11 +16,19 @@ from ..particles import DUMMY, FLUID, WALL
 
 WALL_LAYERS = 1
 DUMMY_LAYERS = 3
+MAX_CELLS_PER_AXIS = 20000  # 4e8 lattice sites: far beyond what fits in memory, refused before allocating
 
 
 def cells_along(length: float, l0: float, name: str) -> int:
     """Number of lattice cells in ``length``; it must be a whole multiple of l0 (to 1e-6)."""
+    if not (l0 > 0 and math.isfinite(l0)):
+        raise ConfigError(f"params.l0 must be a positive finite spacing, got {l0!r}")
+    if not math.isfinite(length):
+        raise ConfigError(f"{name} must be finite, got {length!r}")
     n = length / l0
+    if n > MAX_CELLS_PER_AXIS:
+        raise ConfigError(f"{name} = {length:g} m is {n:.3g} spacings of l0 = {l0:g} m: more than "
+                          f"{MAX_CELLS_PER_AXIS} per axis; raise l0")
     if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
         raise ConfigError(f"{name} = {length:g} m must be a positive whole multiple of l0 = {l0:g} m")
     return int(round(n))

@@ -151,6 +151,51 @@ def build_two_layer(p: TwoLayerParams) -> SceneSetup:
     )
 
 
+@dataclass(frozen=True)
+class DamBreakAirParams:
+    l0: float = param(0.01, "particle spacing [m]")
+    column_width: float = param(0.6, "water column width L [m]")
+    column_height: float = param(0.3, "water column height H [m]")
+    tank_width: float = param(1.61, "tank width [m] (sensors on the far wall)")
+    tank_height: float = param(0.6, "tank wall height [m]; air fills the tank to this height")
+    sensor_heights: tuple[float, ...] = param((0.003, 0.015, 0.03, 0.08), "far-wall sensor heights [m]")
+    probe_radius: float = param(2.0, "probe averaging radius [l0]")
+    gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
+    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
+    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
+    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
+    rho_gas: float = param(1.2, "gas density [kg/m^3]")
+    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
+    cs_gas: float = param(340.0, "gas sound speed [m/s]")
+    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
+    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
+
+
+def build_dam_break_air(p: DamBreakAirParams) -> SceneSetup:
+    """The Lobovsky dam break with the rest of the tank filled with air (open top: atmosphere above)."""
+    positive("l0", p.l0)
+    if p.column_width >= p.tank_width or p.column_height >= p.tank_height:
+        raise ConfigError("params: the water column must fit inside the tank with air above and beside it")
+    phases = _phases(p)
+    water = _layer(0.0, 0.0, p.column_width, p.column_height, p.l0, 0)
+    air_side = _layer(p.column_width, 0.0, p.tank_width - p.column_width, p.column_height, p.l0, 1)
+    air_top = _layer(0.0, p.column_height, p.tank_width, p.tank_height - p.column_height, p.l0, 1)
+    walls_pos, walls_kind = geometry.tank(p.tank_width, p.tank_height, p.l0)
+    parts = (water, air_side, air_top)
+    pos = np.concatenate([walls_pos] + [q[0] for q in parts], axis=1)
+    kind = np.concatenate([walls_kind] + [q[1] for q in parts])
+    phase = np.concatenate([np.zeros(len(walls_kind), np.int32)] + [q[2] for q in parts])
+    r = p.probe_radius * p.l0
+    probes = tuple(Probe(f"sensor{k + 1}", p.tank_width, h, r) for k, h in enumerate(p.sensor_heights))
+    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes,
+        lower=(-pad, -pad), upper=(p.tank_width + pad, 1.5 * p.tank_height),
+        u_ref=math.sqrt(2 * p.gravity * p.column_height), gravity=(0.0, -p.gravity),
+        scales={"H": p.column_height, "L": p.column_width}, ecs_bounds=_ecs_bounds(p),
+    )
+
+
 register(
     SceneSpec(
         "piston", PistonParams, build_piston, RunOptions(t_end=0.15, output_interval=0.01, chunk_steps=200),
@@ -161,5 +206,12 @@ register(
     SceneSpec(
         "two_layer", TwoLayerParams, build_two_layer, RunOptions(t_end=0.5, courant=0.1, output_interval=0.05),
         "gas over liquid in a closed tank (no free surface)", MULTIPHASE,
+    )
+)
+register(
+    SceneSpec(
+        "dam_break_air", DamBreakAirParams, build_dam_break_air,
+        RunOptions(t_end=1.0, courant=0.1, output_interval=0.05),
+        "Lobovsky dam break in an air-filled tank (two phases, open top)", MULTIPHASE,
     )
 )
