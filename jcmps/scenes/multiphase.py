@@ -50,21 +50,27 @@ def _layer(x0, y0, width, height, l0, phase):
 
 
 @dataclass(frozen=True)
-class PistonParams:
-    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
-    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
-    l0: float = param(0.0025, "particle spacing [m]")
-    width: float = param(0.05, "channel width W [m]")
-    gas_thickness: float = param(0.05, "gas layer thickness e0 [m]")
-    liquid_height: float = param(0.1, "liquid column height h [m]")
-    v0: float = param(0.05, "initial downward speed of the liquid [m/s]")
-    gravity: float = param(0.0, "gravitational acceleration [m/s^2]")
+class LiquidGasParams:
+    """Phase properties and gas ECS band shared by the liquid–gas scenes."""
+
     rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
     nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
     cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
     rho_gas: float = param(1.2, "gas density [kg/m^3]")
     nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
     cs_gas: float = param(340.0, "gas sound speed [m/s]")
+    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
+    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
+
+
+@dataclass(frozen=True)
+class PistonParams(LiquidGasParams):
+    l0: float = param(0.0025, "particle spacing [m]")
+    width: float = param(0.05, "channel width W [m]")
+    gas_thickness: float = param(0.05, "gas layer thickness e0 [m]")
+    liquid_height: float = param(0.1, "liquid column height h [m]")
+    v0: float = param(0.05, "initial downward speed of the liquid [m/s]")
+    gravity: float = param(0.0, "gravitational acceleration [m/s^2]")
     steps_per_period: float = param(200.0, "time steps per oscillation period (sets dt_max)")
 
 
@@ -110,20 +116,12 @@ def _snap(length: float, l0: float) -> float:
 
 
 @dataclass(frozen=True)
-class TwoLayerParams:
-    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
-    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
+class TwoLayerParams(LiquidGasParams):
     l0: float = param(0.01, "particle spacing [m]")
     width: float = param(0.2, "tank width [m]")
     tank_height: float = param(0.4, "closed tank height [m]")
     liquid_depth: float = param(0.2, "liquid depth h [m]")
     gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
-    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
-    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
-    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
-    rho_gas: float = param(1.2, "gas density [kg/m^3]")
-    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
-    cs_gas: float = param(340.0, "gas sound speed [m/s]")
 
 
 def build_two_layer(p: TwoLayerParams) -> SceneSetup:
@@ -152,7 +150,7 @@ def build_two_layer(p: TwoLayerParams) -> SceneSetup:
 
 
 @dataclass(frozen=True)
-class DamBreakAirParams:
+class DamBreakAirParams(LiquidGasParams):
     l0: float = param(0.01, "particle spacing [m]")
     column_width: float = param(0.6, "water column width L [m]")
     column_height: float = param(0.3, "water column height H [m]")
@@ -161,14 +159,6 @@ class DamBreakAirParams:
     sensor_heights: tuple[float, ...] = param((0.003, 0.015, 0.03, 0.08), "far-wall sensor heights [m]")
     probe_radius: float = param(2.0, "probe averaging radius [l0]")
     gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
-    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
-    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
-    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
-    rho_gas: float = param(1.2, "gas density [kg/m^3]")
-    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
-    cs_gas: float = param(340.0, "gas sound speed [m/s]")
-    ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
-    ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
 
 
 def build_dam_break_air(p: DamBreakAirParams) -> SceneSetup:
