@@ -43,7 +43,14 @@ class Scheme:
         hl_normalisation: ``"lattice"`` scales the HL Laplacian so that it is exact for φ = |r|² on the initial
             lattice; ``"published"`` uses the published coefficient (5 − d) re / r³ unscaled (3/2 too strong in
             2D, see README).
+        hs_normalisation: ``"lattice"`` scales the HS source so that −(s/n0) Dn/Dt equals ∇·u exactly for linear
+            velocity fields on the initial lattice (s = 0.808 at re = 3.1 l0), which a compressible phase needs
+            (the liquid–gas scenes set it); ``"published"`` (s = 1, the default) fits the incompressible dam break
+            better (RMS ΔZ 0.026 vs 0.046 against Koshizuka & Oka). ECS, the gas band and phase areas use s too.
         ecs: error-compensating source (Khayyer & Gotoh 2011).
+        density_relaxation: γ_d of an extra source term γ_d s (n − n_ref)/(n0 Δt) added to HS + ECS (a mixed
+            source): ECS as published scales every correction by (Dn/Dt)^k and so cannot remove a density error
+            of a fluid at rest; 0 (the default) is the published scheme.
         gradient: ``"symmetric"`` (p_i + p_j: antisymmetric pair forces, momentum conserving), ``"standard"``
             (p_j − p̂_i), ``"difference"`` (p_j − p_i) or ``"cmps"`` ((p_i + p_j) − (p̂_i + p̂_j), which vanishes for
             linear fields; see ``jcmps.operators.gradient``).
@@ -66,7 +73,9 @@ class Scheme:
     relaxation: float = 0.2
     laplacian: Literal["hl", "standard"] = "hl"
     hl_normalisation: Literal["lattice", "published"] = "lattice"
+    hs_normalisation: Literal["lattice", "published"] = "published"
     ecs: bool = True
+    density_relaxation: float = 0.0
     gradient: Literal["standard", "symmetric", "difference", "cmps"] = "standard"
     gc: bool = True
     gc_det_min: float = 0.3
@@ -85,8 +94,10 @@ class Scheme:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
         _check_choice("scheme.laplacian", self.laplacian, ("hl", "standard"))
         _check_choice("scheme.hl_normalisation", self.hl_normalisation, ("lattice", "published"))
+        _check_choice("scheme.hs_normalisation", self.hs_normalisation, ("lattice", "published"))
         _check_choice("scheme.gradient", self.gradient, ("standard", "symmetric", "difference", "cmps"))
         _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
+        _check_range("scheme.density_relaxation", self.density_relaxation, 0.0, 1.0)
         _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)
         _check_range("scheme.re_ppe", self.re_ppe, 1.0, 6.0, low_open=True)
         _check_range("scheme.surface_beta", self.surface_beta, 0.0, 1.0)

@@ -67,3 +67,17 @@ def hl_lattice_scale(re: float, dim: int = 2) -> float:
     """
     c = lattice_constants(re, dim)
     return 2.0 * dim * c.n0 / c.hl_sum
+
+
+def hs_lattice_scale(re: float, dim: int = 2) -> float:
+    """Factor s that makes the HS divergence −(s/n0) Σ_j (re/r³)(r_ij · u_ij) exact for linear u on the lattice.
+
+    For u = G r, Σ_j (re/r³)(r_ij · G r_ij) = (∇·u / d) Σ_j re/r_j, so s = d n0 / Σ_j re / r_j. Without it the
+    number density over-states a volumetric strain: a uniform compression ε changes n by ε Σ re/r, i.e. by
+    1.238 × the area strain at re = 3.1 l0 in 2D (s = 0.808). Incompressible flow hardly notices (the source is
+    driven to zero), but a compressible phase would be 1.238 times too stiff.
+    """
+    off = _lattice_offsets(re, dim)
+    r = np.linalg.norm(off, axis=1)
+    c = lattice_constants(re, dim)
+    return dim * c.n0 / float((re / r).sum())

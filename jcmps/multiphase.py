@@ -12,7 +12,8 @@ All of them are compiled only when ``Scheme.multiphase`` is on; a single-phase s
   n_min,i = n0 (1 + κ_i p̂_min,i)(1 − δ_min), n_max,i = n0 (1 + κ_i p̂_max,i)(1 + δ_max), with p̂_min/max the
   smallest/largest p^k over i and its neighbours and κ = 1/(ρ0 Cs²). ECS acts only outside the band, against the
   violated edge (``jcmps.ppe.ecs`` with n_ref = that edge), so it is continuous in δ_min, δ_max and in Cs.
-* **Phase area**: the area (2D volume) of a particle is l0² n0 / n_i; summed per phase it tracks each phase's volume.
+* **Phase area**: the area (2D volume) of a particle is l0² / (1 + s (n_i/n0 − 1)); summed per phase it tracks
+  each phase's volume.
 """
 
 from __future__ import annotations
@@ -62,17 +63,25 @@ def wall_density(pairs: ops.Pairs, rho0, fluid, re: float, default):
     return jnp.where(total > 0, jnp.sum(w * rho0[pairs.j], 1) / jnp.where(total > 0, total, 1.0), default)
 
 
-def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, kappa, n0: float, bounds):
-    """The band edge a gas particle's number density is compensated towards (n itself inside the band)."""
+def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, kappa, n0: float, bounds, scale=1.0):
+    """The band edge a gas particle's number density is compensated towards (n itself inside the band).
+
+    With the HS normalisation s, a volumetric strain κp corresponds to n = n0 (1 + κ p / s).
+    """
     m = ops.within(pairs, re, member)
     p_min = jnp.minimum(p_old, jnp.min(jnp.where(m, p_old[pairs.j], jnp.inf), 1))
     p_max = jnp.maximum(p_old, jnp.max(jnp.where(m, p_old[pairs.j], -jnp.inf), 1))
-    n_min = n0 * (1.0 + kappa * p_min) * (1.0 - bounds[0])
-    n_max = n0 * (1.0 + kappa * p_max) * (1.0 + bounds[1])
+    n_min = n0 * (1.0 + kappa * p_min / scale) * (1.0 - bounds[0])
+    n_max = n0 * (1.0 + kappa * p_max / scale) * (1.0 + bounds[1])
     return jnp.where(n > n_max, n_max, jnp.where(n < n_min, n_min, n))
 
 
-def phase_areas(n, phase, fluid, n0: float, l0: float, n_phases: int):
-    """(n_phases,) area of each phase, Σ l0² n0 / n_i over its particles."""
-    a = jnp.where(fluid, l0 * l0 * n0 / jnp.maximum(n, 1e-12 * n0), 0.0)
+def particle_area(n, n0: float, l0: float, scale=1.0):
+    """Area of a particle, l0² / (1 + s (n/n0 − 1)) (s the HS normalisation: a volumetric strain is s Δn/n0)."""
+    return l0 * l0 / jnp.maximum(1.0 + scale * (n / n0 - 1.0), 1e-6)
+
+
+def phase_areas(area, phase, fluid, n_phases: int):
+    """(n_phases,) area of each phase: the sum of its particles' areas."""
+    a = jnp.where(fluid, area, 0.0)
     return jnp.stack([jnp.sum(jnp.where(phase == k, a, 0.0)) for k in range(n_phases)])

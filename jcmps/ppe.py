@@ -7,7 +7,8 @@ With κ_i = 1/(ρ_i Cs_i²) (0 for an incompressible phase) the integrated PPE o
     ⟨∇·((1/ρ)∇p)⟩_i = Σ_j a_ij (p_j − p_i),   a_ij = L_ij · 2/(ρ_i + ρ_j),
 
 with L_ij the Laplacian weight (HL: (s/n0)(5 − d) re/r³; standard: 2d/(λ n0) w) and the source S_i either
-HS + ECS, S_i = (1/n0)(Dn/Dt)*_i + ECS_i, or the standard S_i = γ (n*_i − n0)/(n0 Δt).
+HS + ECS, S_i = (s/n0)(Dn/Dt)*_i + ECS_i (s the lattice normalisation of the HS divergence, see
+``jcmps.kernels.hs_lattice_scale``), or the standard S_i = γ (n*_i − n0)/(n0 Δt).
 
 Rows: *unknown* (fluid or wall particles not on the free surface), *Dirichlet* (free surface, p = 0) and
 *excluded* (dummy and inactive particles). Dirichlet values are eliminated symmetrically, so the operator on the
@@ -60,22 +61,28 @@ class PPESolution(NamedTuple):
     converged: jax.Array
 
 
-def ecs(n, dndt, n_ref, n0, dt):
+def ecs(n, dndt, n_ref, n0, dt, scale=1.0):
     """Error-compensating source (Khayyer & Gotoh 2011), in 1/s.
 
-    α_i = (n_i − n_ref,i)/n0, β_i = (Δt/n0)(Dn/Dt)_i, ECS_i = |α_i| (1/n0)(Dn/Dt)_i + |β_i| α_i/Δt.
-    ``n_ref`` is n0 for the liquid; the gas ECS passes the violated band edge (see ``ecs_band_alpha``).
+    α_i = s (n_i − n_ref,i)/n0, β_i = s (Δt/n0)(Dn/Dt)_i, ECS_i = |α_i| (s/n0)(Dn/Dt)_i + |β_i| α_i/Δt, with s the
+    HS normalisation (1 as published). ``n_ref`` is n0 for the liquid; the gas ECS passes the violated band edge.
     """
-    alpha = (n - n_ref) / n0
-    beta = dt * dndt / n0
-    return jnp.abs(alpha) * dndt / n0 + jnp.abs(beta) * alpha / dt
+    alpha = scale * (n - n_ref) / n0
+    beta = scale * dt * dndt / n0
+    return jnp.abs(alpha) * scale * dndt / n0 + jnp.abs(beta) * alpha / dt
 
 
-def source_hs(dndt_star, n, dndt_now, n0, dt, with_ecs: bool, n_ref=None):
-    """S_i = (1/n0)(Dn/Dt)*_i [+ ECS_i], in 1/s; ECS pulls n towards ``n_ref`` (n0 unless given: the gas band)."""
-    s = dndt_star / n0
+def source_hs(dndt_star, n, dndt_now, n0, dt, with_ecs: bool, n_ref=None, scale=1.0, relaxation=0.0):
+    """S_i = (s/n0)(Dn/Dt)*_i [+ ECS_i] [+ γ_d s (n_i − n_ref,i)/(n0 Δt)], in 1/s.
+
+    ECS and the relaxation term pull n towards ``n_ref`` (n0 unless given: the gas band edge).
+    """
+    ref = n0 if n_ref is None else n_ref
+    s = scale * dndt_star / n0
     if with_ecs:
-        s = s + ecs(n, dndt_now, n0 if n_ref is None else n_ref, n0, dt)
+        s = s + ecs(n, dndt_now, ref, n0, dt, scale)
+    if relaxation:
+        s = s + relaxation * scale * (n - ref) / (n0 * dt)
     return s
 
 

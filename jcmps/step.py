@@ -5,7 +5,7 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 1. body force:        u' = u^k + Δt g                                  (fluid)
 2. geometry:          r* = r^k + Δt u'; neighbour list and pair geometry at r*
 3. viscosity:         u* = u' + Δt ν ⟨∇²u^k⟩                           (standard Laplacian, no-slip walls)
-4. source:            S = (1/n0)(Dn/Dt)*[u*] + ECS[n*, (Dn/Dt)[u^k]]   (or the standard γ(n* − n0)/(n0 Δt))
+4. source:            S = (s/n0)(Dn/Dt)*[u*] + ECS[n*, (Dn/Dt)[u^k]]   (or the standard γ(n* − n0)/(n0 Δt))
 5. PPE:               −⟨∇·((1/ρ)∇p)⟩ + κ p/Δt² = S/Δt + κ p^k/Δt²,  p = 0 on the free surface
 6. projection:        u^{k+1} = u* − Δt⟨(1/ρ)∇p^{k+1}⟩                 (standard or symmetric gradient, optional GC;
                       multiphase: pair density 2/(ρ̃_i + ρ̃_j) inside the sum, as in the PPE Laplacian);
@@ -29,7 +29,7 @@ import jax.numpy as jnp
 
 from . import multiphase as mp, neighbors, operators as ops, ppe
 from .config import Scheme, SolverOptions
-from .kernels import hl_lattice_scale, lattice_constants
+from .kernels import hl_lattice_scale, hs_lattice_scale, lattice_constants
 from .particles import DUMMY, FLUID, INACTIVE, WALL, Physics, State
 from .probes import Probe, RegionProbe, probe_pressures, region_values, surge_front
 
@@ -51,6 +51,7 @@ class Model:
     n0_ppe: float = field(init=False)
     lam_ppe: float = field(init=False)
     hl_scale: float = field(init=False)
+    hs_scale: float = field(init=False)
 
     def __post_init__(self):
         cn = lattice_constants(self.scheme.re_n)
@@ -60,6 +61,8 @@ class Model:
         object.__setattr__(self, "lam_ppe", cp.lam)
         scale = hl_lattice_scale(self.scheme.re_ppe) if self.scheme.hl_normalisation == "lattice" else 1.0
         object.__setattr__(self, "hl_scale", scale)
+        hs = hs_lattice_scale(self.scheme.re_ppe) if self.scheme.hs_normalisation == "lattice" else 1.0
+        object.__setattr__(self, "hs_scale", hs)
 
     @property
     def re_n(self) -> float:
@@ -139,7 +142,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     )
     vel_star = jnp.where(fluid, vel_pred + dt * nu * lap_u, vel_pred)
 
-    # densities: reference ρ0, or the FDS-smoothed ρ̃ and neighbour-averaged wall values (multiphase)
+    # densities: reference ρ0, or the FDS-smoothed ρ̃ and neighbour-averaged wall densities (multiphase)
     rho0 = phys.rho[phase]
     kappa0 = 1.0 / (rho0 * phys.cs[phase] ** 2)
     if sch.multiphase:
@@ -147,8 +150,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         rho_fluid = mp.smoothed_density(pairs, rho0, fluid, model.re_n)
         rho_wall = mp.wall_density(pairs, rho0, fluid, model.re_n, rho0)
         rho = jnp.where(fluid, rho_fluid, rho_wall)
-        kappa_wall = mp.wall_density(pairs, kappa0, fluid, model.re_n, kappa0)
-        kappa = jnp.where(fluid, kappa0, jnp.where(member, kappa_wall, 0.0))
+        # wall rows are rigid (κ = 0): a wall borrowing its gas neighbours' κ adds a spurious compliance ∝ l0
+        kappa = jnp.where(fluid, kappa0, 0.0)
     else:
         gas = jnp.zeros_like(fluid)
         rho = rho0
@@ -164,11 +167,12 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
         dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
         n_ref = None
-        if sch.multiphase and sch.ecs:
+        if sch.multiphase and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
-                                         phys.ecs_bounds)
+                                         phys.ecs_bounds, model.hs_scale)
             n_ref = jnp.where(gas, band, model.n0_ppe)
-        source = ppe.source_hs(dndt_star, n_ppe, dndt_now, model.n0_ppe, dt, sch.ecs, n_ref)
+        source = ppe.source_hs(dndt_star, n_ppe, dndt_now, model.n0_ppe, dt, sch.ecs, n_ref, model.hs_scale,
+                               sch.density_relaxation)
     else:
         source = ppe.source_standard(n_ppe, model.n0_ppe, dt, sch.relaxation)
 
@@ -226,7 +230,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         n_left=state.n_left + jnp.sum(left).astype(jnp.int32),
         anchor=anchor,
     )
-    area = model.l0**2 * model.n0_ppe / jnp.maximum(n_ppe, 1e-12)
+    area = mp.particle_area(n_ppe, model.n0_ppe, model.l0, model.hs_scale)
     interior = fluid & ~gas & ~surface
     n_interior = jnp.sum(interior)
     speed = jnp.sqrt(jnp.sum(vel_new**2, axis=0))
@@ -234,7 +238,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         time=new.time,
         probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
         regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
-        phase_area=mp.phase_areas(n_ppe, phase, fluid_new, model.n0_ppe, model.l0, model.n_phases),
+        phase_area=mp.phase_areas(area, phase, fluid_new, model.n_phases),
         front=surge_front(pos_new, fluid_new & ~gas),
         cg_iters=sol.iters,
         residual=sol.residual,

@@ -84,3 +84,30 @@ def test_multiphase_input_errors():
         Simulation(load_config("piston", ["ecs_band_min=-0.1"]))
     with pytest.raises(ConfigError, match="scheme.multiphase"):
         Simulation(load_config("piston", ["scheme.multiphase=false"]))
+
+
+def test_hs_lattice_normalisation_gives_the_exact_divergence():
+    """−(s/n0) Dn/Dt = ∇·u for a linear velocity field at an interior lattice particle (s = 0.808 at 3.1 l0)."""
+    from jcmps.kernels import hs_lattice_scale, lattice_constants
+
+    pos, pairs = _pairs(16, 16, 3.1)
+    g = jnp.array([[0.3, -0.2], [0.5, 0.7]])  # ∇·u = 1.0
+    vel = g @ pos
+    dndt = ops.dndt_hs(pairs, vel, 3.1)
+    i = 8 * 16 + 8
+    s = hs_lattice_scale(3.1)
+    n0 = lattice_constants(3.1).n0
+    assert float(-s * dndt[i] / n0) == pytest.approx(1.0, rel=1e-12)
+    assert s == pytest.approx(0.8079, abs=1e-4)
+    # unscaled, the number density over-states the volumetric strain by 1/s = 1.238
+    assert float(-dndt[i] / n0) == pytest.approx(1 / s, rel=1e-12)
+
+
+def test_density_relaxation_term_of_the_source():
+    from jcmps import ppe
+
+    n0, dt = 18.9764, 1e-3
+    n = jnp.array([n0 * 1.01, n0, n0 * 0.98])
+    zero = jnp.zeros(3)
+    s = ppe.source_hs(zero, n, zero, n0, dt, True, None, 0.8, 0.05)
+    np.testing.assert_allclose(np.asarray(s), 0.05 * 0.8 * (np.asarray(n) - n0) / (n0 * dt), rtol=1e-12)

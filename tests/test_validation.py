@@ -57,3 +57,11 @@ def test_reference_data_readers():
     k = s1[:, 1].argmax()
     assert s1[k, 1] == pytest.approx(3.04, abs=0.01) and s1[k, 0] == pytest.approx(2.455, abs=0.01)
     assert band.shape[1] == 4 and (band[:, 1] <= band[:, 3]).all()
+
+
+@pytest.mark.slow
+def test_piston_period_converges_with_resolution():
+    res = _case("piston")
+    errors = [r["rel_error"] for r in res["resolutions"]]
+    assert res["passed"], res
+    assert errors[0] > errors[1] > errors[2], errors

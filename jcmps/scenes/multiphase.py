@@ -24,7 +24,7 @@ from ..probes import Probe, RegionProbe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
 
-MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "difference"}
+MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "difference", "hs_normalisation": "lattice"}
 
 
 def _ecs_bounds(p) -> tuple[float, float]:
