@@ -7,7 +7,7 @@ jax.config.update("jax_enable_x64", True)
 __version__ = "0.1.0"
 
 from .config import AIR, WATER, ConfigError, Phase, RunOptions, Scheme, SolverOptions  # noqa: E402
-from .simulation import Result, RunConfig, Simulation, SimulationError, load_config, run  # noqa: E402
+from .simulation import Result, RunConfig, Simulation, SimulationError, load_config, resume, run  # noqa: E402
 
 __all__ = [
     "AIR",
@@ -23,5 +23,6 @@ __all__ = [
     "SolverOptions",
     "__version__",
     "load_config",
+    "resume",
     "run",
 ]

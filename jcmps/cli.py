@@ -1,6 +1,7 @@
 """The ``jcmps`` command.
 
     jcmps run [SCENE] [--out FILE.h5] [--plot FILE.png] [--set key=value ...]
+    jcmps run --resume FILE.h5
     jcmps scenes
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
 
@@ -29,6 +30,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter: l0=0.005, scheme.ecs=false, run.t_end=0.5")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--resume", default=None, metavar="FILE.h5",
+                   help="continue a killed run from the last snapshot in FILE.h5 (its own configuration)")
     sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     v = sub.add_parser("validate", help="run a validation case")
     v.add_argument("case", help="hydrostatic, dambreak_ko, dambreak_lobovsky, piston, gas_column")
@@ -42,6 +45,14 @@ def _cmd_run(args) -> int:
     from . import plotting
     from .simulation import Simulation, load_config
 
+    if args.resume:
+        from .simulation import resume
+
+        result = resume(args.resume, progress=False if args.no_progress else None)
+        plot = Path(args.plot) if args.plot else Path(args.resume).with_suffix(".png")
+        plotting.probe_history(result, plot)
+        print(json.dumps({**result.summary(), "resumed": True, "plot": str(plot)}))
+        return 0
     cfg = load_config(args.scene, args.overrides)
     out = Path(args.out) if args.out else Path(f"{cfg.scene}.h5")
     sim = Simulation(cfg)

@@ -10,10 +10,12 @@ Layout of ``FILE.h5``:
 * ``probes/<region>/{time, pressure, area}`` for every region probe (a gas pocket: mean pressure, area [m²]).
 * ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
 * ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step.
-* ``snapshots/{time, step}`` (S,) and ``snapshots/{x, y, u, v, p, kind, phase}`` (S, N) at the output interval.
+* ``snapshots/{time, step, n_left, cell_capacity, max_neighbors}`` (S,) and ``snapshots/{x, y, u, v, p, kind,
+  phase}`` (S, N) at the output interval: everything a run needs to continue from there (``--resume``).
 
 All datasets are created up front with an unlimited first axis, then SWMR mode is switched on; each chunk is
-appended and flushed. A killed run leaves ``status = "running"``, i.e. partial, with every completed chunk.
+appended and flushed. A killed run leaves ``status = "running"``, i.e. partial, with every completed chunk; it
+stays readable (in SWMR read mode, as ``read`` opens it) and ``Writer.reopen`` continues it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 
 SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_fluid", "mean_n_ratio", "max_speed")
 SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "kind", "phase")
+SNAPSHOT_META = ("n_left", "cell_capacity", "max_neighbors")
 
 
 def _series(group, name, dtype=np.float64, width: int | None = None):
@@ -54,6 +57,34 @@ class Writer:
         for k, v in attrs.items():
             self.f.attrs[k] = v
         self.f.attrs["status"] = "running"
+        self._create(probe_names, n_particles, region_names, phase_names)
+        self.f.swmr_mode = True
+        self.f.flush()
+
+    @classmethod
+    def reopen(cls, path: str | os.PathLike, probe_names, region_names, phase_names, steps: int) -> Writer:
+        """Continue a run file: its contents, series cut back to ``steps`` rows (the last snapshot's step), are
+        copied into a fresh SWMR file that then replaces it. (A writer killed in SWMR mode leaves consistency flags
+        that forbid opening the file for writing again; reading it stays possible.)"""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".resume")
+        with h5py.File(path, "r", swmr=True) as old:
+            attrs = {k: v for k, v in old.attrs.items() if k != "status"}
+            n_particles = old["snapshots/x"].shape[1]
+            self = cls(tmp, attrs, probe_names, n_particles, region_names, phase_names)
+            for group in ("probes", "phases", "solver"):
+                def copy(name, obj, group=group):
+                    if isinstance(obj, h5py.Dataset):
+                        _append(self.f[f"{group}/{name}"], obj[: min(obj.shape[0], steps)])
+                old[group].visititems(copy)
+            for name, ds in old["snapshots"].items():
+                _append(self.f[f"snapshots/{name}"], ds[()])
+        self.f.flush()
+        os.replace(tmp, path)
+        self.path = path
+        return self
+
+    def _create(self, probe_names, n_particles, region_names, phase_names) -> None:
         self.probe_names = list(probe_names)
         pg = self.f.create_group("probes")
         self.probe_ds = {}
@@ -80,8 +111,7 @@ class Writer:
         self.snap_step = _series(snap, "step", np.int64)
         self.snap_ds = {k: _series(snap, k, np.int32 if k in ("kind", "phase") else np.float64, n_particles)
                         for k in SNAPSHOT_FIELDS}
-        self.f.swmr_mode = True
-        self.f.flush()
+        self.snap_meta = {k: _series(snap, k, np.int64) for k in SNAPSHOT_META}
 
     def append_records(self, rec) -> None:
         """Append one chunk of ``StepRecord`` (NumPy arrays with a leading step axis) and flush."""
@@ -107,8 +137,8 @@ class Writer:
             _append(ds, np.asarray(getattr(rec, k)).astype(ds.dtype))
         self.f.flush()
 
-    def snapshot(self, state) -> None:
-        """Append one particle snapshot and flush."""
+    def snapshot(self, state, grid) -> None:
+        """Append one particle snapshot (with the neighbour capacities in use) and flush."""
         pos = np.asarray(state.pos)
         vel = np.asarray(state.vel)
         fields = dict(x=pos[0], y=pos[1], u=vel[0], v=vel[1], p=np.asarray(state.p),
@@ -117,6 +147,9 @@ class Writer:
         _append(self.snap_step, [int(state.step)])
         for k, ds in self.snap_ds.items():
             _append(ds, fields[k][None, :])
+        meta = dict(n_left=int(state.n_left), cell_capacity=grid.cell_capacity, max_neighbors=grid.max_neighbors)
+        for k, ds in self.snap_meta.items():
+            _append(ds, [meta[k]])
         self.f.flush()
 
     def close(self, status: str, **final_attrs: Any) -> None:
@@ -136,4 +169,17 @@ def read(path: str | os.PathLike) -> dict[str, Any]:
         out["phases"] = {name: {k: g[k][()] for k in g} for name, g in f["phases"].items()}
         out["solver"] = {k: f["solver"][k][()] for k in f["solver"]}
         out["snapshots"] = {k: f["snapshots"][k][()] for k in f["snapshots"]}
+    return out
+
+
+def last_snapshot(path: str | os.PathLike) -> dict[str, Any]:
+    """The last particle snapshot of a run file, with the configuration and the neighbour capacities."""
+    with h5py.File(path, "r", swmr=True) as f:
+        snap = f["snapshots"]
+        k = snap["time"].shape[0] - 1
+        if k < 0:
+            raise ValueError(f"{path}: no snapshot to resume from")
+        out = {name: snap[name][k] for name in SNAPSHOT_FIELDS + SNAPSHOT_META + ("time", "step")}
+        out["config"] = f.attrs["config"]
+        out["status"] = f.attrs["status"]
     return out

@@ -32,7 +32,7 @@ import numpy as np
 
 from . import __version__, neighbors
 from .config import ConfigError, RunOptions, Scheme, SolverOptions, as_table, from_table
-from .io import Writer
+from .io import Writer, last_snapshot
 from .particles import FLUID, INACTIVE, Physics, State, make_state
 from . import scenes  # noqa: F401  (registers the built-in scenes)
 from .scenes import base as scene_base
@@ -268,8 +268,14 @@ class Simulation:
             out["acoustic"] = self.dt * max(gas_cs) / s.l0
         return out
 
-    def run(self, out: str | Path | None = None, progress: bool | None = None, t_end: float | None = None) -> Result:
-        """Run to ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if given."""
+    def run(self, out: str | Path | None = None, progress: bool | None = None, t_end: float | None = None,
+            resume: bool = False) -> Result:
+        """Run to ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if given.
+
+        With ``resume``, ``out`` is an existing run file of this configuration: the run continues from its last
+        snapshot (state and neighbour capacities restored, later records cut back), so the file ends as an
+        uninterrupted run's would. The returned records then cover the continued part only.
+        """
         cfg = self.config
         t_end = cfg.run.t_end if t_end is None else t_end
         n_total = max(1, math.ceil(t_end / self.dt - 1e-9))
@@ -286,7 +292,15 @@ class Simulation:
         region_names = [r.name for r in self.setup.regions]
         phase_names = [ph.name for ph in self.setup.phases]
         writer = None
-        if out is not None:
+        state, c0 = self.state, 0
+        if out is not None and resume:
+            snap = last_snapshot(out)
+            state = self._state_from(snap)
+            if int(snap["step"]) % chunk:
+                raise ConfigError(f"{out}: its last snapshot (step {int(snap['step'])}) is not on a chunk boundary")
+            c0 = int(snap["step"]) // chunk
+            writer = Writer.reopen(out, names, region_names, phase_names, int(snap["step"]))
+        elif out is not None:
             writer = Writer(
                 out,
                 {"config": cfg.to_toml(), "version": __version__, "scene": cfg.scene, "dt": self.dt,
@@ -296,17 +310,17 @@ class Simulation:
                 region_names,
                 phase_names,
             )
-            writer.snapshot(self.state)
+            writer.snapshot(self.state, self.model.grid)
         bar = None
         if show:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=n_chunks * chunk, unit="step", desc=cfg.scene, leave=False)
+            bar = tqdm(total=n_chunks * chunk, initial=c0 * chunk, unit="step", desc=cfg.scene, leave=False)
         records: list[StepRecord] = []
-        state, status, message = self.state, "complete", ""
+        status, message = "complete", ""
         t0 = time.perf_counter()
         try:
-            for c in range(n_chunks):
+            for c in range(c0, n_chunks):
                 new_state, rec = self._chunk(state, chunk)
                 bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt)
                 if bad is not None:
@@ -322,10 +336,13 @@ class Simulation:
                 if writer:
                     writer.append_records(rec)
                     if (c + 1) % snap_every == 0 or c == n_chunks - 1:
-                        writer.snapshot(state)
+                        writer.snapshot(state, self.model.grid)
                 if bar:
                     bar.update(chunk)
                     bar.set_postfix(t=f"{float(state.time):.4f}s", cg=int(np.mean(rec.cg_iters)))
+        except BaseException:  # interrupted (Ctrl-C, an error): the file keeps its chunks and says so
+            status, message = "interrupted", f"interrupted after step {int(state.step)}"
+            raise
         finally:
             if bar:
                 bar.close()
@@ -340,6 +357,24 @@ class Simulation:
         if status == "failed":
             raise SimulationError(message, result)
         return result
+
+    def _state_from(self, snap: dict[str, Any]) -> State:
+        """The state stored in a snapshot (anchors come from the scene), with its neighbour capacities."""
+        if snap["x"].shape[0] != self.state.capacity:
+            raise ConfigError("the run file's particle capacity does not match its configuration's scene")
+        self.model = self.model.with_grid(
+            self.model.grid.with_capacity(int(snap["cell_capacity"]), int(snap["max_neighbors"]))
+        )
+        return self.state._replace(
+            pos=jnp.asarray(np.stack([snap["x"], snap["y"]])),
+            vel=jnp.asarray(np.stack([snap["u"], snap["v"]])),
+            p=jnp.asarray(snap["p"]),
+            kind=jnp.asarray(snap["kind"], dtype=jnp.int32),
+            phase=jnp.asarray(snap["phase"], dtype=jnp.int32),
+            time=jnp.asarray(float(snap["time"])),
+            step=jnp.asarray(int(snap["step"]), dtype=jnp.int32),
+            n_left=jnp.asarray(int(snap["n_left"]), dtype=jnp.int32),
+        )
 
     def _chunk(self, state: State, n: int) -> tuple[State, StepRecord]:
         """One compiled chunk; on a neighbour-capacity overflow, grow the capacity and redo it."""
@@ -391,4 +426,19 @@ def run(scene: str | Path | dict[str, Any], out: str | Path | None = None, progr
     return Simulation(cfg).run(out=out, progress=progress)
 
 
-__all__ = ["Result", "RunConfig", "Simulation", "SimulationError", "load_config", "run"]
+__all__ = ["Result", "RunConfig", "Simulation", "SimulationError", "load_config", "resume", "run"]
+
+
+def resume(path: str | Path, progress: bool | None = None) -> Result:
+    """Continue a killed or interrupted run from the last snapshot in its file (its own configuration)."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"--resume: {str(path)!r} does not exist")
+    try:
+        snap = last_snapshot(path)
+    except (OSError, KeyError, ValueError) as e:
+        raise ConfigError(f"--resume: {path} is not a readable jcmps run file ({e})") from None
+    if snap["status"] == "complete":
+        raise ConfigError(f"--resume: {path} is already complete")
+    cfg = load_config(tomllib.loads(snap["config"]))
+    return Simulation(cfg).run(out=path, progress=progress, resume=True)
