@@ -13,6 +13,8 @@ Layout of ``FILE.h5``:
 * ``snapshots/{time, step, n_left, cell_capacity, max_neighbors}`` (S,) and ``snapshots/{x, y, u, v, p, kind,
   phase}`` (S, N) at the output interval: everything a run needs to continue from there (``--resume``).
 
+``FILE.xmf`` beside it (``jcmps.xdmf``) lets ParaView open the snapshots directly.
+
 All datasets are created up front with an unlimited first axis, then SWMR mode is switched on; each chunk is
 appended and flushed. A killed run leaves ``status = "running"``, i.e. partial, with every completed chunk; it
 stays readable (in SWMR read mode, as ``read`` opens it) and ``Writer.reopen`` continues it.

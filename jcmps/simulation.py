@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import __version__, neighbors
+from . import __version__, neighbors, xdmf
 from .config import ConfigError, RunOptions, Scheme, SolverOptions, as_table, from_table
 from .io import Writer, last_snapshot
 from .particles import FLUID, INACTIVE, Physics, State, make_state
@@ -350,6 +350,7 @@ class Simulation:
             if writer:
                 writer.close(status if status != "complete" or records else "failed",
                              steps=int(state.step), wall_s=wall, message=message)
+                xdmf.write(writer.path)
         self.state = state
         stacked = jax.tree.map(lambda *a: np.concatenate(a), *records) if records else None
         result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message,
