@@ -9,7 +9,9 @@ Layout of ``FILE.h5``:
   ``probes/front/time``, ``probes/front/x`` [s, m] for the surge front.
 * ``probes/<region>/{time, pressure, area}`` for every region probe (a gas pocket: mean pressure, area [m²]).
 * ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
-* ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step.
+* ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step,
+  and the conservation monitors ``solver/{momentum_x, momentum_y, kinetic_energy, potential_energy}`` of the fluid
+  (per unit span, m = ρ0 l0²).
 * ``snapshots/{time, step, n_left, cell_capacity, max_neighbors}`` (S,) and ``snapshots/{x, y, u, v, p, kind,
   phase}`` (S, N) at the output interval: everything a run needs to continue from there (``--resume``).
 
@@ -29,7 +31,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_fluid", "mean_n_ratio", "max_speed")
+SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_fluid", "mean_n_ratio", "max_speed",
+                 "momentum_x", "momentum_y", "kinetic_energy", "potential_energy")
 SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "kind", "phase")
 SNAPSHOT_META = ("n_left", "cell_capacity", "max_neighbors")
 

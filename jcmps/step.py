@@ -96,6 +96,10 @@ class StepRecord(NamedTuple):
     n_fluid: jax.Array
     mean_n_ratio: jax.Array  # mean n_i / n0 over interior liquid particles
     max_speed: jax.Array
+    momentum_x: jax.Array  # Σ m u over fluid particles, m = ρ0 l0² per unit span [kg m/s per m]
+    momentum_y: jax.Array
+    kinetic_energy: jax.Array  # ½ Σ m |u|² [J per m]
+    potential_energy: jax.Array  # −Σ m g·r [J per m]
     fastest: jax.Array  # index of the fastest fluid particle
     finite: jax.Array
     cell_overflow: jax.Array
@@ -234,6 +238,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     interior = fluid & ~gas & ~surface
     n_interior = jnp.sum(interior)
     speed = jnp.sqrt(jnp.sum(vel_new**2, axis=0))
+    mass = jnp.where(fluid_new, rho0 * model.l0**2, 0.0)
     rec = StepRecord(
         time=new.time,
         probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
@@ -247,6 +252,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         n_fluid=jnp.sum(fluid_new).astype(jnp.int32),
         mean_n_ratio=jnp.sum(jnp.where(interior, n_small, 0.0)) / jnp.maximum(n_interior, 1) / model.n0_n,
         max_speed=jnp.max(jnp.where(fluid_new, speed, 0.0)),
+        momentum_x=jnp.sum(mass * vel_new[0]),
+        momentum_y=jnp.sum(mass * vel_new[1]),
+        kinetic_energy=0.5 * jnp.sum(mass * speed**2),
+        potential_energy=-jnp.sum(mass * (phys.gravity @ pos_new)),
         fastest=jnp.argmax(jnp.where(fluid_new, speed, 0.0)).astype(jnp.int32),
         finite=jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_new)),
         cell_overflow=nl.cell_overflow,

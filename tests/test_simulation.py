@@ -30,6 +30,10 @@ def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
     assert np.all(r.n_fluid == r.n_fluid[0]), "fluid particles lost"
     assert np.all(np.abs(r.mean_n_ratio - 1) < 0.01), "interior number density left the 1 % band"
     assert r.max_speed.max() < 0.2
+    # at rest: kinetic energy stays a tiny fraction of the potential energy released by a 1 mm sag
+    mass = 1000 * 0.01**2 * r.n_fluid[0]
+    assert r.kinetic_energy.max() < mass * 9.81 * 1e-3
+    assert abs(r.potential_energy[-1] - r.potential_energy[0]) < mass * 9.81 * 1e-3
     rho_g = 1000 * 9.81
     for name, depth in (("bottom", 0.3), ("mid_depth", 0.15)):
         _, p = res.probe(name)
