@@ -184,3 +184,22 @@ def test_blow_up_is_detected_named_and_output_stops_at_last_good_chunk(tmp_path)
         assert len(p) == len(good.time)
         assert np.all(np.isfinite(p))
         assert np.all(np.isfinite(f["snapshots/p"][()]))
+
+
+def test_cli_validate_json_and_scenes_listing():
+    import json
+
+    from jcmps.scenes import REGISTRY
+
+    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "validate", "gas_column", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    for key in ("case", "metric", "value", "tolerance", "passed", "wall_s", "n_particles"):
+        assert key in res
+    assert res["case"] == "gas_column" and res["passed"] is True
+    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "scenes"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0
+    for name in REGISTRY:
+        assert f"{name}:" in proc.stdout
+    assert "l0 = " in proc.stdout
