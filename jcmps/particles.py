@@ -26,8 +26,6 @@ WALL = 1
 DUMMY = 2
 INACTIVE = 3
 
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", INACTIVE: "inactive"}
-
 
 class State(NamedTuple):
     """Everything that changes during a run (a pytree)."""
@@ -116,21 +114,3 @@ def make_state(pos: np.ndarray, kind: np.ndarray, phase: np.ndarray | None = Non
         anchor=jnp.asarray(np.concatenate([nearest_wall(pos, kind), np.arange(m, capacity, dtype=np.int32)])),
     )
 
-
-def resize(state: State, capacity: int) -> State:
-    """Return ``state`` with ``capacity`` slots (growing pads with INACTIVE; shrinking drops only INACTIVE slots)."""
-    n = state.capacity
-    if capacity == n:
-        return state
-    if capacity > n:
-        pad = capacity - n
-        far = jnp.repeat(state.pos[:, :1], pad, axis=1)
-        return state._replace(
-            pos=jnp.concatenate([state.pos, far], axis=1),
-            vel=jnp.concatenate([state.vel, jnp.zeros((2, pad))], axis=1),
-            p=jnp.concatenate([state.p, jnp.zeros(pad)]),
-            kind=jnp.concatenate([state.kind, jnp.full(pad, INACTIVE, jnp.int32)]),
-            phase=jnp.concatenate([state.phase, jnp.zeros(pad, jnp.int32)]),
-            anchor=jnp.concatenate([state.anchor, jnp.arange(n, capacity, dtype=jnp.int32)]),
-        )
-    raise ValueError("shrinking a state is not supported")

@@ -61,6 +61,13 @@ def tank(width: float, height: float, l0: float, closed_top: bool = False) -> tu
     return pos, kind
 
 
+def domain(width: float, height: float, l0: float, headroom: float | None = None):
+    """Corners of the computational domain around a tank: the wall and dummy layers plus one spacing on the
+    sides and bottom, and ``headroom`` above ``height`` (default: the same padding, for a closed tank)."""
+    pad = (WALL_LAYERS + DUMMY_LAYERS + 1) * l0
+    return (-pad, -pad), (width + pad, height + (pad if headroom is None else headroom))
+
+
 def assemble(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
     """Concatenate (pos, kind) parts."""
     pos = np.concatenate([p for p, _ in parts], axis=1)

@@ -23,6 +23,7 @@ from ..particles import FLUID
 from ..probes import Probe, RegionProbe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
+from .tanks import far_wall_probes
 
 MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "difference", "hs_normalisation": "lattice"}
 
@@ -47,6 +48,15 @@ def _phases(p) -> tuple[Phase, ...]:
 def _layer(x0, y0, width, height, l0, phase):
     pos, kind = geometry.fluid_block(x0, y0, width, height, l0)
     return pos, kind, np.full(pos.shape[1], phase, np.int32)
+
+
+def _assemble(walls, layers):
+    """(pos, kind, phase) of tank walls (phase 0) followed by fluid layers from ``_layer``."""
+    walls_pos, walls_kind = walls
+    pos = np.concatenate([walls_pos] + [q[0] for q in layers], axis=1)
+    kind = np.concatenate([walls_kind] + [q[1] for q in layers])
+    phase = np.concatenate([np.zeros(len(walls_kind), np.int32)] + [q[2] for q in layers])
+    return pos, kind, phase
 
 
 @dataclass(frozen=True)
@@ -89,10 +99,7 @@ def build_piston(p: PistonParams) -> SceneSetup:
     tank_height = height + 0.5 * p.liquid_height
     gas = _layer(0.0, 0.0, p.width, p.gas_thickness, p.l0, 1)
     liquid = _layer(0.0, p.gas_thickness, p.width, p.liquid_height, p.l0, 0)
-    walls_pos, walls_kind = geometry.tank(p.width, _snap(tank_height, p.l0), p.l0)
-    pos = np.concatenate([walls_pos, gas[0], liquid[0]], axis=1)
-    kind = np.concatenate([walls_kind, gas[1], liquid[1]])
-    phase = np.concatenate([np.zeros(len(walls_kind), np.int32), gas[2], liquid[2]])
+    pos, kind, phase = _assemble(geometry.tank(p.width, _snap(tank_height, p.l0), p.l0), (gas, liquid))
     vel = np.zeros_like(pos)
     vel[1, (kind == FLUID) & (phase == 0)] = -p.v0
     omega = piston_omega(p)
@@ -100,10 +107,10 @@ def build_piston(p: PistonParams) -> SceneSetup:
     probes = (Probe("gas_mid", p.width / 2, p.gas_thickness / 2, 2 * p.l0),
               Probe("bottom", p.width / 2, 0.0, 2 * p.l0))
     regions = (RegionProbe("gas", -p.l0, -p.l0, p.width + p.l0, tank_height, 1),)
-    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    lower, upper = geometry.domain(p.width, tank_height, p.l0, headroom=0.5 * p.liquid_height)
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=phases, probes=probes, regions=regions,
-        lower=(-pad, -pad), upper=(p.width + pad, tank_height + 0.5 * p.liquid_height),
+        lower=lower, upper=upper,
         u_ref=max(abs(p.v0), 1e-3), gravity=(0.0, -p.gravity), dt_max=period / p.steps_per_period,
         ecs_bounds=_ecs_bounds(p),
         scales={"omega": omega, "period": period, "jump": p.rho_gas * p.cs_gas * p.v0},
@@ -132,18 +139,15 @@ def build_two_layer(p: TwoLayerParams) -> SceneSetup:
     phases = _phases(p)
     liquid = _layer(0.0, 0.0, p.width, p.liquid_depth, p.l0, 0)
     gas = _layer(0.0, p.liquid_depth, p.width, p.tank_height - p.liquid_depth, p.l0, 1)
-    walls_pos, walls_kind = geometry.tank(p.width, p.tank_height, p.l0, closed_top=True)
-    pos = np.concatenate([walls_pos, liquid[0], gas[0]], axis=1)
-    kind = np.concatenate([walls_kind, liquid[1], gas[1]])
-    phase = np.concatenate([np.zeros(len(walls_kind), np.int32), liquid[2], gas[2]])
+    pos, kind, phase = _assemble(geometry.tank(p.width, p.tank_height, p.l0, closed_top=True), (liquid, gas))
     probes = (Probe("bottom", p.width / 2, 0.0, 2 * p.l0),
               Probe("interface", p.width / 2, p.liquid_depth, 2 * p.l0),
               Probe("top", p.width / 2, p.tank_height, 2 * p.l0))
     regions = (RegionProbe("gas", -p.l0, -p.l0, p.width + p.l0, p.tank_height + p.l0, 1),)
-    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    lower, upper = geometry.domain(p.width, p.tank_height, p.l0)
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes, regions=regions,
-        lower=(-pad, -pad), upper=(p.width + pad, p.tank_height + pad),
+        lower=lower, upper=upper,
         u_ref=math.sqrt(2 * p.gravity * p.liquid_depth), gravity=(0.0, -p.gravity),
         scales={"H": p.liquid_depth}, ecs_bounds=_ecs_bounds(p),
     )
@@ -170,17 +174,11 @@ def build_dam_break_air(p: DamBreakAirParams) -> SceneSetup:
     water = _layer(0.0, 0.0, p.column_width, p.column_height, p.l0, 0)
     air_side = _layer(p.column_width, 0.0, p.tank_width - p.column_width, p.column_height, p.l0, 1)
     air_top = _layer(0.0, p.column_height, p.tank_width, p.tank_height - p.column_height, p.l0, 1)
-    walls_pos, walls_kind = geometry.tank(p.tank_width, p.tank_height, p.l0)
-    parts = (water, air_side, air_top)
-    pos = np.concatenate([walls_pos] + [q[0] for q in parts], axis=1)
-    kind = np.concatenate([walls_kind] + [q[1] for q in parts])
-    phase = np.concatenate([np.zeros(len(walls_kind), np.int32)] + [q[2] for q in parts])
-    r = p.probe_radius * p.l0
-    probes = tuple(Probe(f"sensor{k + 1}", p.tank_width, h, r) for k, h in enumerate(p.sensor_heights))
-    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * p.l0
+    pos, kind, phase = _assemble(geometry.tank(p.tank_width, p.tank_height, p.l0), (water, air_side, air_top))
+    probes = far_wall_probes(p.tank_width, p.sensor_heights, p.probe_radius * p.l0)
+    lower, upper = geometry.domain(p.tank_width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
     return SceneSetup(
-        pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes,
-        lower=(-pad, -pad), upper=(p.tank_width + pad, 1.5 * p.tank_height),
+        pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes, lower=lower, upper=upper,
         u_ref=math.sqrt(2 * p.gravity * p.column_height), gravity=(0.0, -p.gravity),
         scales={"H": p.column_height, "L": p.column_width}, ecs_bounds=_ecs_bounds(p),
     )

@@ -34,9 +34,9 @@ def _phase(p) -> tuple[Phase, ...]:
     return (ph,)
 
 
-def _domain(width: float, height: float, l0: float, headroom: float):
-    pad = (geometry.WALL_LAYERS + geometry.DUMMY_LAYERS + 1) * l0
-    return (-pad, -pad), (width + pad, height + headroom)
+def far_wall_probes(tank_width: float, heights, radius: float) -> tuple[Probe, ...]:
+    """Pressure sensors ``sensor1``, ``sensor2``, ... on the far wall (x = tank_width) at the given heights."""
+    return tuple(Probe(f"sensor{k + 1}", tank_width, h, radius) for k, h in enumerate(heights))
 
 
 def build_hydrostatic(p: HydrostaticParams) -> SceneSetup:
@@ -50,7 +50,7 @@ def build_hydrostatic(p: HydrostaticParams) -> SceneSetup:
     )
     r = p.probe_radius * p.l0
     probes = (Probe("bottom", p.width / 2, 0.0, r), Probe("mid_depth", p.width / 2, p.depth / 2, r))
-    lower, upper = _domain(p.width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
+    lower, upper = geometry.domain(p.width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
     return SceneSetup(
         pos=pos, kind=kind, l0=p.l0, phases=_phase(p), probes=probes, lower=lower, upper=upper,
         u_ref=math.sqrt(2 * p.gravity * p.depth), gravity=(0.0, -p.gravity), scales={"H": p.depth},
@@ -91,8 +91,8 @@ def build_dam_break(p: DamBreakParams) -> SceneSetup:
         ]
     )
     r = p.probe_radius * p.l0
-    probes = tuple(Probe(f"sensor{k + 1}", p.tank_width, h, r) for k, h in enumerate(p.sensor_heights))
-    lower, upper = _domain(p.tank_width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
+    probes = far_wall_probes(p.tank_width, p.sensor_heights, r)
+    lower, upper = geometry.domain(p.tank_width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
     return SceneSetup(
         pos=pos, kind=kind, l0=p.l0, phases=_phase(p), probes=probes, lower=lower, upper=upper,
         u_ref=math.sqrt(2 * p.gravity * p.column_height), gravity=(0.0, -p.gravity),
