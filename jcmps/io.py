@@ -7,7 +7,8 @@ Layout of ``FILE.h5``:
   and at the end ``steps``, ``wall_s``, ``message``.
 * ``probes/<name>/time``, ``probes/<name>/pressure`` [s, Pa] for every pressure sensor;
   ``probes/front/time``, ``probes/front/x`` [s, m] for the surge front.
-* ``probes/<region>/{time, pressure, area}`` for every region probe (a gas pocket: mean pressure, area [m²]).
+* ``probes/<region>/{time, pressure, area, count}`` for every region probe (a gas pocket: mean pressure, area [m²],
+  number of particles).
 * ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
 * ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step,
   and the conservation monitors ``solver/{momentum_x, momentum_y, kinetic_energy, potential_energy}`` of the fluid
@@ -100,7 +101,7 @@ class Writer:
         self.region_ds = {}
         for name in self.region_names:
             g = pg.create_group(name)
-            self.region_ds[name] = (_series(g, "time"), _series(g, "pressure"), _series(g, "area"))
+            self.region_ds[name] = tuple(_series(g, k) for k in ("time", "pressure", "area", "count"))
         self.phase_names = list(phase_names)
         phg = self.f.create_group("phases")
         self.phase_ds = {}
@@ -126,10 +127,10 @@ class Writer:
             _append(ts, t)
             _append(ps, np.asarray(rec.probes)[:, k])
         for k, name in enumerate(self.region_names):
-            ts, ps, ars = self.region_ds[name]
+            ts, *values = self.region_ds[name]
             _append(ts, t)
-            _append(ps, np.asarray(rec.regions)[:, k, 0])
-            _append(ars, np.asarray(rec.regions)[:, k, 1])
+            for c, ds in enumerate(values):
+                _append(ds, np.asarray(rec.regions)[:, k, c])
         for k, name in enumerate(self.phase_names):
             ts, ars = self.phase_ds[name]
             _append(ts, t)

@@ -135,6 +135,7 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
         ``form="symmetric"``:  Φ_ij = φ_i + φ_j          (antisymmetric pair force: conserves momentum)
         ``form="difference"``: Φ_ij = φ_j − φ_i          (exact for linear φ with GC)
         ``form="cmps"``:       Φ_ij = (φ_i + φ_j) − (φ̂_i + φ̂_j)  (the CMPS form as usually written)
+        ``form="offset"``:     Φ_ij = φ_i − φ̂_i          (the repulsive part: standard = difference + offset)
 
     Note on ``"cmps"``: with φ̂ the per-particle neighbourhood minimum, φ_k − φ̂_k is the same constant for every
     particle of a linear field, so Σ_j Φ_ij r_ij w_ij / r² vanishes on any symmetric stencil: this form returns a
@@ -154,6 +155,8 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
             big = phij - hat[:, None]
         elif form == "cmps":
             big = (phi[:, None] + phij) - (hat[:, None] + hat[pairs.j])
+        elif form == "offset":
+            big = jnp.broadcast_to((phi - hat)[:, None], phij.shape)
         else:
             raise ValueError(f"unknown gradient form {form!r}")
     w = jnp.where(m, weight(pairs.r, re), 0.0)

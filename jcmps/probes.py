@@ -3,8 +3,9 @@
 A pressure sensor at point c with radius R reports the weighted mean of the pressure of fluid and wall particles
 within R, weights (1 − |r − c|/R); it reports 0 where no such particle is within R (no water, no load).
 The surge front is the largest x of any active liquid particle (the leading edge of a dam-break surge).
-A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box and their
-area Σ l0² n0/n_i (the trapped volume per unit span in 2D).
+A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box, their
+area Σ l0² / (1 + s(n_i/n0 − 1)) (the trapped volume per unit span in 2D) and their number (so that N l0² / area − 1
+is the pocket's mean volumetric strain, and ρ0 Cs² times it the pressure its equation of state gives).
 """
 
 from __future__ import annotations
@@ -55,13 +56,13 @@ class RegionProbe:
 
 
 def region_values(regions: tuple[RegionProbe, ...], pos, p, area, phase, fluid):
-    """(n_regions, 2): mean pressure [Pa] and area [m²] of each region's phase inside its box."""
+    """(n_regions, 3): mean pressure [Pa], area [m²] and particle count of each region's phase inside its box."""
     if not regions:
-        return jnp.zeros((0, 2))
+        return jnp.zeros((0, 3))
     out = []
     for rg in regions:
         m = fluid & (phase == rg.phase) & (pos[0] >= rg.x0) & (pos[0] <= rg.x1) & (pos[1] >= rg.y0) & (pos[1] <= rg.y1)
         count = jnp.sum(m)
         mean_p = jnp.sum(jnp.where(m, p, 0.0)) / jnp.maximum(count, 1)
-        out.append(jnp.stack([mean_p, jnp.sum(jnp.where(m, area, 0.0))]))
+        out.append(jnp.stack([mean_p, jnp.sum(jnp.where(m, area, 0.0)), count.astype(mean_p.dtype)]))
     return jnp.stack(out)

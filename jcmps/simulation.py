@@ -182,6 +182,10 @@ class Result:
         """(time, area [m²]) of a region probe's phase."""
         return self.records.time, self.records.regions[:, self.region_names.index(name), 1]
 
+    def region_count(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, number of particles) of a region probe's phase inside its box."""
+        return self.records.time, self.records.regions[:, self.region_names.index(name), 2]
+
     def phase_area(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(time, area [m²]) of a whole phase."""
         return self.records.time, self.records.phase_area[:, self.phase_names.index(name)]
@@ -235,6 +239,9 @@ class Simulation:
 
     def _time_step(self) -> float:
         s, run = self.setup, self.config.run
+        if not s.u_ref > 0:
+            raise ConfigError(f"the scene's reference speed is {s.u_ref!r} m/s (no flow scale, e.g. gravity = 0):"
+                              " it must be positive to set dt from the Courant number")
         dt = run.dt if run.dt > 0 else min(run.courant * s.l0 / s.u_ref, s.dt_max)
         courant = s.u_ref * dt / s.l0
         if courant > run.max_courant:

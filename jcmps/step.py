@@ -86,7 +86,7 @@ class StepRecord(NamedTuple):
 
     time: jax.Array
     probes: jax.Array  # (n_probes,)
-    regions: jax.Array  # (n_regions, 2): mean pressure, area
+    regions: jax.Array  # (n_regions, 3): mean pressure, area, particle count
     phase_area: jax.Array  # (n_phases,)
     front: jax.Array
     cg_iters: jax.Array
@@ -108,15 +108,18 @@ class StepRecord(NamedTuple):
     max_neighbors: jax.Array
 
 
-def _collide(vel, pairs: ops.Pairs, fluid, solid, distance, restitution):
-    """Pairwise collision: for approaching pairs with r < distance, remove (1 + e)/2 of the normal approach speed
-    (equal masses), or (1 + e) of it against a wall/dummy (infinite mass). All pairs act at once (gather only)."""
+def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
+    """Pairwise collision: for approaching pairs with r < distance, particle i takes the share
+    (1 + e) m_j/(m_i + m_j) of the normal approach speed (one half for equal masses, almost none for a liquid
+    particle struck by a gas particle), or (1 + e) of it against a wall/dummy (infinite mass). ``mass`` is any
+    per-particle quantity proportional to the mass (ρ0: equal volumes). All pairs act at once (gather only)."""
     m = pairs.valid & (pairs.r < distance) & fluid[:, None] & (fluid | solid)[pairs.j]
     ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
     du = vel[0][pairs.j] - vel[0][:, None]
     dv = vel[1][pairs.j] - vel[1][:, None]
     approach = du * ex + dv * ey  # < 0 when approaching
-    share = jnp.where(solid[pairs.j], 1.0 + restitution, 0.5 * (1.0 + restitution))
+    mj = mass[pairs.j]
+    share = jnp.where(solid[pairs.j], 1.0 + restitution, (1.0 + restitution) * mj / (mass[:, None] + mj))
     imp = jnp.where(m & (approach < 0), share * approach, 0.0)
     return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
 
@@ -202,7 +205,14 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
         pair_inv_rho = 2.0 / (rho_all[:, None] + rho_all[pairs.j])
-        accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr, pair_inv_rho)
+        if sch.gradient == "standard":
+            # split standard form: the difference part with the pair density, plus the repulsive offset
+            # (p_i − p̂_i) with the particle's own density, for liquid particles only (see the module docstring)
+            accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, "difference", active, corr, pair_inv_rho)
+            offset = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, "offset", active, corr)
+            accel = accel + jnp.where(fluid, offset / rho, 0.0)
+        else:
+            accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr, pair_inv_rho)
     else:
         accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr) / rho
     vel_new = jnp.where(fluid, vel_star - dt * accel, vel)
@@ -211,7 +221,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     if sch.collision:
         vel_new = jnp.where(
             fluid,
-            _collide(vel_new, pairs, fluid, solid, sch.collision_distance * model.l0, sch.restitution),
+            _collide(vel_new, pairs, fluid, solid, rho0, sch.collision_distance * model.l0, sch.restitution),
             vel_new,
         )
 

@@ -12,6 +12,10 @@
   2π/ω, ω² = ρ_g Cs_g²/(ρ_l h e0), at l0 = 5, 2.5, 1.25 mm (e0/l0 = 10, 20, 40).
 * ``gas_column``: the same channel, the liquid striking at V = 1 m/s with Δt resolving the gas acoustics; the
   pressure behind the acoustic front at mid-height against ρ_g Cs_g V.
+* ``liquid_impact``: a liquid body with a curved front (compressible liquid, c_l resolved by Δt) hits a wall in
+  void and through gas: the no-gas peak wall pressure against the acoustic value ρ_l c_l V, the peak with gas
+  against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
+  (at the pocket's pressure peak), and the largest change of each phase's area.
 * ``dambreak_lobovsky``: far-wall sensors 1 and 2 against the measured run of Lobovsky et al. (2014): peak p*
   and its time t* (raw probe signal), and the fraction of the sensor-2 history inside the measured 2.5–97.5 %
   band, t* ∈ [2, 6], both for the raw signal and for a centred moving average over Δt* = 0.02 (3.5 ms at
@@ -29,7 +33,7 @@ import numpy as np
 
 from . import data, plotting
 from .config import ConfigError
-from .simulation import Simulation, load_config
+from .simulation import Simulation, SimulationError, load_config
 
 
 def _sim(scene: str, defaults: list[str], overrides: list[str] | None) -> Simulation:
@@ -257,12 +261,85 @@ def gas_column(overrides=None, out_dir: Path | None = None, tolerance: float = 0
     }
 
 
+def _impact_run(gas: bool, overrides) -> tuple[Simulation, Any, str | None]:
+    """One liquid_impact run; a numerical stop is kept as its message and the records up to the last good step."""
+    sim = _sim("liquid_impact", [f"gas={str(gas).lower()}", "run.progress=false"], overrides)
+    try:
+        return sim, sim.run(), None
+    except SimulationError as err:
+        if err.result is None:
+            raise
+        return sim, err.result, str(err)
+
+
+def _area_change(res, names) -> dict[str, float]:
+    out = {}
+    for name in names:
+        _, a = res.phase_area(name)
+        out[name] = float(np.max(np.abs(a / a[0] - 1))) if len(a) else float("nan")
+    return out
+
+
+def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float = 0.25) -> dict[str, Any]:
+    """Liquid impact with and without gas: acoustic peak ratio, cushioning and the pocket's equation of state."""
+    sim_v, res_v, stop_v = _impact_run(False, overrides)
+    sim_g, res_g, stop_g = _impact_run(True, overrides)
+    prm = sim_g.config.params
+    acoustic = sim_v.setup.scales["acoustic"]
+    # the centre sensor (wall_0) sees the first, one-dimensional contact; off-centre sensors see the expanding
+    # contact edge, where a curved front can exceed rho_l c_l V (their peaks are reported beside it)
+    peak_v = float(np.max(res_v.records.probes[:, 0])) if len(res_v.records.time) else float("nan")
+    peak_g = float(np.max(res_g.records.probes[:, 0])) if len(res_g.records.time) else float("nan")
+    sensor_peaks = {name: float(np.max(res_v.probe(name)[1])) for name in res_v.probe_names}
+    ratio = peak_v / acoustic
+    eos = {}
+    if len(res_g.records.time):
+        _, p_pocket = res_g.probe("pocket")
+        _, area = res_g.region_area("pocket")
+        _, count = res_g.region_count("pocket")
+        k = int(np.argmax(p_pocket))
+        strain = count[k] * prm.l0**2 / area[k] - 1.0
+        p_eos = prm.rho_gas * prm.cs_gas**2 * strain
+        eos = {"pocket_peak_pa": float(p_pocket[k]), "pocket_eos_pa": float(p_eos),
+               "pocket_eos_rel_error": float(abs(p_pocket[k] / p_eos - 1)) if p_eos else float("inf"),
+               "pocket_particles": int(count[k]), "pocket_area_m2": float(area[k]), "at_time_s": float(res_g.records.time[k])}
+    completed = stop_v is None and stop_g is None
+    cushioned = bool(peak_g < peak_v)
+    passed = bool(completed and cushioned and abs(ratio - 1) <= tolerance and eos.get("pocket_eos_rel_error", 1) <= 0.10)
+    if out_dir:
+        curves = [(res_v.records.time * 1e3, res_v.records.probes[:, 0] / acoustic, "no gas, centre", "line")]
+        if len(res_g.records.time):
+            curves.append((res_g.records.time * 1e3, res_g.records.probes[:, 0] / acoustic, "gas, centre", "line"))
+            curves.append((res_g.records.time * 1e3, res_g.probe("pocket")[1] / acoustic, "gas pocket", "line"))
+        plotting.comparison(curves, Path(out_dir) / "liquid_impact.png", "t [ms]", "p / (rho_l c_l V)",
+                            "Liquid impact on a wall, with and without gas")
+    return {
+        "metric": "relative error of the no-gas peak wall pressure vs rho_l c_l V",
+        "value": abs(ratio - 1),
+        "tolerance": tolerance,
+        "passed": passed,
+        "acoustic_pa": acoustic,
+        "peak_no_gas_pa": peak_v,
+        "peak_ratio_no_gas": ratio,
+        "sensor_peaks_no_gas_pa": sensor_peaks,
+        "peak_gas_pa": peak_g,
+        "cushion_ratio": peak_g / peak_v,
+        "stopped_no_gas": stop_v,
+        "stopped_gas": stop_g,
+        "steps": {"no_gas": len(res_v.records.time), "gas": len(res_g.records.time)},
+        "area_change": {"no_gas": _area_change(res_v, res_v.phase_names), "gas": _area_change(res_g, res_g.phase_names)},
+        **eos,
+        "n_particles": sim_g.n_particles,
+    }
+
+
 CASES: dict[str, Callable[..., dict[str, Any]]] = {
     "hydrostatic": hydrostatic,
     "dambreak_ko": dambreak_ko,
     "dambreak_lobovsky": dambreak_lobovsky,
     "piston": piston,
     "gas_column": gas_column,
+    "liquid_impact": liquid_impact,
 }
 
 

@@ -111,3 +111,51 @@ def test_density_relaxation_term_of_the_source():
     zero = jnp.zeros(3)
     s = ppe.source_hs(zero, n, zero, n0, dt, True, None, 0.8, 0.05)
     np.testing.assert_allclose(np.asarray(s), 0.05 * 0.8 * (np.asarray(n) - n0) / (n0 * dt), rtol=1e-12)
+
+
+def test_standard_gradient_splits_into_difference_and_offset():
+    """p_j − p̂_i = (p_j − p_i) + (p_i − p̂_i): the multiphase split form adds up to the standard form."""
+    pos, pairs = _pairs()
+    rng = np.random.default_rng(3)
+    p = jnp.asarray(rng.normal(size=pos.shape[1]))
+    parts = [ops.gradient(p, pairs, 2.1, 6.0, form) for form in ("standard", "difference", "offset")]
+    np.testing.assert_allclose(np.asarray(parts[0]), np.asarray(parts[1] + parts[2]), atol=1e-12)
+
+
+def test_collision_shares_the_impulse_by_mass():
+    """A head-on pair closer than the collision distance: momentum Σ m u is conserved, equal masses exchange the
+    approach speed symmetrically, and a liquid particle struck by a gas particle barely changes."""
+    from jcmps.step import _collide
+
+    pos = jnp.array([[0.0, 0.4], [0.0, 0.0]])
+    nl = jnp.array([[1, 2], [0, 2]])  # sentinel index 2 = no neighbour
+    pairs = ops.pair_geometry(pos, nl)
+    vel = jnp.array([[1.0, -1.0], [0.0, 0.0]])
+    fluid = jnp.ones(2, bool)
+    solid = jnp.zeros(2, bool)
+    for mass in (jnp.array([1000.0, 1000.0]), jnp.array([1000.0, 1.2])):
+        out = np.asarray(_collide(vel, pairs, fluid, solid, mass, 0.5, 0.2))
+        m = np.asarray(mass)
+        np.testing.assert_allclose(m @ out[0], m @ np.asarray(vel[0]), rtol=1e-12)
+        # the approach speed 2 is replaced by a separation of e·2
+        assert out[0, 1] - out[0, 0] == pytest.approx(0.2 * 2.0)
+    assert abs(out[0, 0] - 1.0) < 3e-3  # the liquid particle keeps its speed within 0.3 %
+
+
+def test_liquid_impact_without_gas_reaches_the_acoustic_pressure():
+    """A compressible liquid body (c_l resolved by Δt) striking a wall: the centre wall peak within 25 % of ρ_l c_l V."""
+    sim = Simulation(load_config("liquid_impact", ["gas=false", "run.progress=false"]))
+    res = sim.run()
+    peak = float(np.max(res.probe("wall_0")[1]))
+    assert peak == pytest.approx(sim.setup.scales["acoustic"], rel=0.25)
+
+
+def test_pocket_region_counts_its_gas_particles():
+    sim = Simulation(load_config("liquid_impact", ["run.t_end=6e-5", "run.progress=false"]))
+    res = sim.run()
+    region = sim.setup.regions[0]
+    pos, phase, kind = (np.asarray(a) for a in (res.state.pos, res.state.phase, res.state.kind))
+    inside = ((kind == 0) & (phase == 1) & (pos[0] >= region.x0) & (pos[0] <= region.x1) & (pos[1] >= region.y0)
+              & (pos[1] <= region.y1))
+    _, count = res.region_count("pocket")
+    assert count[-1] == inside.sum() > 20

@@ -9,6 +9,10 @@ keep negative gauge pressures (a gas expands below the ambient pressure).
   ω² = ρ_g Cs_g² / (ρ_l h e0) (linear EOS); at first contact a struck gas column carries the acoustic jump ρ_g Cs_g v0.
 * ``two_layer``: a closed tank with liquid of depth h under gas filling the rest: no free surface at all, so no
   Dirichlet row; the gas compressibility keeps the system definite.
+* ``liquid_impact``: a liquid body with a circular lower front (radius of curvature R) moving down at speed V
+  through gas onto the flat bottom of an open tank (the Braeunig et al. 2009 type of impact); ``gas = false``
+  runs the same body in void. A compressible liquid (finite ``cs_liquid``, resolved by the time step) bounds the
+  no-gas impact pressure by the acoustic value ρ_l c_l V; the gas trapped under the front cushions it.
 """
 
 from __future__ import annotations
@@ -148,7 +152,7 @@ def build_two_layer(p: TwoLayerParams) -> SceneSetup:
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, l0=p.l0, phases=phases, probes=probes, regions=regions,
         lower=lower, upper=upper,
-        u_ref=math.sqrt(2 * p.gravity * p.liquid_depth), gravity=(0.0, -p.gravity),
+        u_ref=math.sqrt(2 * max(p.gravity, 1.0) * p.liquid_depth), gravity=(0.0, -p.gravity),
         scales={"H": p.liquid_depth}, ecs_bounds=_ecs_bounds(p),
     )
 
@@ -184,6 +188,65 @@ def build_dam_break_air(p: DamBreakAirParams) -> SceneSetup:
     )
 
 
+@dataclass(frozen=True)
+class LiquidImpactParams(LiquidGasParams):
+    cs_liquid: float = param(100.0, "liquid (artificial) sound speed c_l [m/s]; the time step resolves it")
+    l0: float = param(0.004, "particle spacing [m]")
+    tank_width: float = param(0.4, "tank width [m]")
+    body_width: float = param(0.2, "liquid body width [m]")
+    body_height: float = param(0.1, "liquid body height above its lowest point [m]")
+    front_radius: float = param(0.4, "radius of curvature R of the lower front [m] (large: flat front)")
+    gap: float = param(0.012, "initial height of the lowest point of the front above the wall [m]")
+    speed: float = param(5.0, "initial downward speed V of the body [m/s]")
+    gas: bool = param(True, "fill the tank around the body with gas (false: the body falls in void)")
+    acoustic_courant: float = param(0.5, "c_l dt / l0: time steps per liquid acoustic crossing of l0")
+    sensor_offsets: tuple[float, ...] = param((0.0, 0.025, 0.05), "wall sensors at these distances from the centre [m]")
+    gravity: float = param(0.0, "gravitational acceleration [m/s^2]")
+
+
+def body_front_height(x, p: LiquidImpactParams):
+    """Height of the circular lower front above the wall at distance x from the centre: gap + R − √(R² − x²)."""
+    return p.gap + p.front_radius - np.sqrt(np.maximum(p.front_radius**2 - x**2, 0.0))
+
+
+def build_liquid_impact(p: LiquidImpactParams) -> SceneSetup:
+    for name in ("l0", "body_width", "body_height", "front_radius", "gap", "speed", "acoustic_courant"):
+        positive(name, getattr(p, name))
+    if p.front_radius < p.body_width / 2:
+        raise ConfigError(f"params.front_radius = {p.front_radius} must be at least body_width / 2 = "
+                          f"{p.body_width / 2}")
+    if p.body_width >= p.tank_width:
+        raise ConfigError(f"params.body_width = {p.body_width} must be below tank_width = {p.tank_width}")
+    liquid, gas = _phases(p)
+    centre = p.tank_width / 2
+    height = _snap(p.gap + p.body_height + 2 * p.l0, p.l0)
+    lattice = geometry.block(0.0, 0.0, geometry.cells_along(p.tank_width, p.l0, "tank width"),
+                             geometry.cells_along(height, p.l0, "tank height"), p.l0)
+    dx = lattice[0] - centre
+    inside = (np.abs(dx) <= p.body_width / 2) & (lattice[1] >= body_front_height(dx, p)) & (
+        lattice[1] <= p.gap + p.body_height)
+    layers = [(lattice[:, inside], np.full(inside.sum(), FLUID, np.int32), np.zeros(inside.sum(), np.int32))]
+    if p.gas:
+        layers.append((lattice[:, ~inside], np.full((~inside).sum(), FLUID, np.int32),
+                       np.ones((~inside).sum(), np.int32)))
+    pos, kind, phase = _assemble(geometry.tank(p.tank_width, height, p.l0), layers)
+    vel = np.zeros_like(pos)
+    vel[1, (kind == FLUID) & (phase == 0)] = -p.speed
+    radius = 2 * p.l0
+    probes = tuple(Probe(f"wall_{k}", centre + d, 0.0, radius) for k, d in enumerate(p.sensor_offsets))
+    half = min(p.body_width / 4, math.sqrt(max(p.front_radius * p.gap, 0.0)) + 2 * p.l0)
+    regions = (RegionProbe("pocket", centre - half, -p.l0, centre + half, p.gap, 1),) if p.gas else ()
+    lower, upper = geometry.domain(p.tank_width, height, p.l0, headroom=0.5 * p.tank_width)
+    dt = p.acoustic_courant * p.l0 / p.cs_liquid
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(liquid, gas) if p.gas else (liquid,),
+        probes=probes, regions=regions, lower=lower, upper=upper, u_ref=p.speed, gravity=(0.0, -p.gravity),
+        dt_max=dt, ecs_bounds=_ecs_bounds(p),
+        scales={"acoustic": p.rho_liquid * p.cs_liquid * p.speed, "impact_time": p.gap / p.speed,
+                "gas_bulk": p.rho_gas * p.cs_gas**2},
+    )
+
+
 register(
     SceneSpec(
         "piston", PistonParams, build_piston, RunOptions(t_end=0.15, output_interval=0.01, chunk_steps=200),
@@ -201,5 +264,13 @@ register(
         "dam_break_air", DamBreakAirParams, build_dam_break_air,
         RunOptions(t_end=1.0, courant=0.1, output_interval=0.05),
         "Lobovsky dam break in an air-filled tank (two phases, open top)", MULTIPHASE,
+    )
+)
+register(
+    SceneSpec(
+        "liquid_impact", LiquidImpactParams, build_liquid_impact,
+        RunOptions(t_end=0.005, courant=0.5, output_interval=0.0005, chunk_steps=50),
+        "liquid body with a curved front hitting a wall through gas (gas=false: in void); peak vs rho_l c_l V",
+        MULTIPHASE,
     )
 )
