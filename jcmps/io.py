@@ -10,6 +10,8 @@ Layout of ``FILE.h5``:
 * ``probes/<region>/{time, pressure, area, count}`` for every region probe (a gas pocket: mean pressure, area [m²],
   number of particles).
 * ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
+* ``bodies/<body>/{time, x, y, u, v, fx, fy, peak_pressure}``: each rigid body's displacement from its start [m],
+  velocity [m/s], fluid force per unit span [N/m] and the largest pressure on its wall particles [Pa].
 * ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step,
   and the conservation monitors ``solver/{momentum_x, momentum_y, kinetic_energy, potential_energy}`` of the fluid
   (per unit span, m = ρ0 l0²).
@@ -36,6 +38,7 @@ SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_flu
                  "momentum_x", "momentum_y", "kinetic_energy", "potential_energy")
 SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "kind", "phase")
 SNAPSHOT_META = ("n_left", "cell_capacity", "max_neighbors")
+BODY_FIELDS = ("time", "x", "y", "u", "v", "fx", "fy", "peak_pressure")
 
 
 def _series(group, name, dtype=np.float64, width: int | None = None):
@@ -55,7 +58,7 @@ class Writer:
     """Appends a run's records and snapshots to an HDF5 file (see the module docstring for the layout)."""
 
     def __init__(self, path: str | os.PathLike, attrs: dict[str, Any], probe_names: list[str], n_particles: int,
-                 region_names: list[str] = (), phase_names: list[str] = ()):
+                 region_names: list[str] = (), phase_names: list[str] = (), body_names: list[str] = ()):
         self.path = Path(path)
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -63,12 +66,13 @@ class Writer:
         for k, v in attrs.items():
             self.f.attrs[k] = v
         self.f.attrs["status"] = "running"
-        self._create(probe_names, n_particles, region_names, phase_names)
+        self._create(probe_names, n_particles, region_names, phase_names, body_names)
         self.f.swmr_mode = True
         self.f.flush()
 
     @classmethod
-    def reopen(cls, path: str | os.PathLike, probe_names, region_names, phase_names, steps: int) -> Writer:
+    def reopen(cls, path: str | os.PathLike, probe_names, region_names, phase_names, steps: int,
+               body_names=()) -> Writer:
         """Continue a run file: its contents, series cut back to ``steps`` rows (the last snapshot's step), are
         copied into a fresh SWMR file that then replaces it. (A writer killed in SWMR mode leaves consistency flags
         that forbid opening the file for writing again; reading it stays possible.)"""
@@ -77,8 +81,10 @@ class Writer:
         with h5py.File(path, "r", swmr=True) as old:
             attrs = {k: v for k, v in old.attrs.items() if k != "status"}
             n_particles = old["snapshots/x"].shape[1]
-            self = cls(tmp, attrs, probe_names, n_particles, region_names, phase_names)
-            for group in ("probes", "phases", "solver"):
+            self = cls(tmp, attrs, probe_names, n_particles, region_names, phase_names, body_names)
+            for group in ("probes", "phases", "solver", "bodies"):
+                if group not in old:
+                    continue
                 def copy(name, obj, group=group):
                     if isinstance(obj, h5py.Dataset):
                         _append(self.f[f"{group}/{name}"], obj[: min(obj.shape[0], steps)])
@@ -90,7 +96,7 @@ class Writer:
         self.path = path
         return self
 
-    def _create(self, probe_names, n_particles, region_names, phase_names) -> None:
+    def _create(self, probe_names, n_particles, region_names, phase_names, body_names=()) -> None:
         self.probe_names = list(probe_names)
         pg = self.f.create_group("probes")
         self.probe_ds = {}
@@ -108,6 +114,12 @@ class Writer:
         for name in self.phase_names:
             g = phg.create_group(name)
             self.phase_ds[name] = (_series(g, "time"), _series(g, "area"))
+        self.body_names = list(body_names)
+        bg = self.f.create_group("bodies")
+        self.body_ds = {}
+        for name in self.body_names:
+            g = bg.create_group(name)
+            self.body_ds[name] = tuple(_series(g, k) for k in BODY_FIELDS)
         sg = self.f.create_group("solver")
         self.solver_time = _series(sg, "time")
         self.solver_ds = {k: _series(sg, k, np.int64 if k in ("cg_iters", "n_fluid", "converged") else np.float64)
@@ -135,6 +147,12 @@ class Writer:
             ts, ars = self.phase_ds[name]
             _append(ts, t)
             _append(ars, np.asarray(rec.phase_area)[:, k])
+        for k, name in enumerate(self.body_names):
+            pos, vel, force = (np.asarray(a)[:, k] for a in (rec.body_pos, rec.body_vel, rec.body_force))
+            peak = np.asarray(rec.body_peak)[:, k]
+            for ds, values in zip(self.body_ds[name], (t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], force[:, 0],
+                                                       force[:, 1], peak)):
+                _append(ds, values)
         ts, xs = self.probe_ds["front"]
         _append(ts, t)
         _append(xs, rec.front)
@@ -173,6 +191,7 @@ def read(path: str | os.PathLike) -> dict[str, Any]:
         out: dict[str, Any] = {"attrs": {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}}
         out["probes"] = {name: {k: g[k][()] for k in g} for name, g in f["probes"].items()}
         out["phases"] = {name: {k: g[k][()] for k in g} for name, g in f["phases"].items()}
+        out["bodies"] = {name: {k: g[k][()] for k in g} for name, g in f["bodies"].items()} if "bodies" in f else {}
         out["solver"] = {k: f["solver"][k][()] for k in f["solver"]}
         out["snapshots"] = {k: f["snapshots"][k][()] for k in f["snapshots"]}
     return out

@@ -17,21 +17,26 @@ import jax.numpy as jnp
 
 @dataclass(frozen=True)
 class Probe:
-    """A pressure sensor: ``name``, centre (``x``, ``y``) [m], averaging ``radius`` [m]."""
+    """A pressure sensor: ``name``, centre (``x``, ``y``) [m], averaging ``radius`` [m]; with ``body`` ≥ 0 it is
+    mounted on that rigid body and moves with it ((x, y) is its position at the start)."""
 
     name: str
     x: float
     y: float
     radius: float
+    body: int = -1
 
 
-def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure):
-    """(n_probes,) weighted mean pressure around each probe."""
+def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure, body_pos=None):
+    """(n_probes,) weighted mean pressure around each probe (``body_pos``: (n_bodies, 2) body displacements)."""
     if not probes:
         return jnp.zeros((0,))
     out = []
     for pr in probes:
-        r = jnp.hypot(pos[0] - pr.x, pos[1] - pr.y)
+        cx, cy = pr.x, pr.y
+        if pr.body >= 0:
+            cx, cy = cx + body_pos[pr.body, 0], cy + body_pos[pr.body, 1]
+        r = jnp.hypot(pos[0] - cx, pos[1] - cy)
         w = jnp.where(has_pressure & (r < pr.radius), 1.0 - r / pr.radius, 0.0)
         total = jnp.sum(w)
         out.append(jnp.where(total > 0, jnp.sum(w * p) / jnp.where(total > 0, total, 1.0), 0.0))

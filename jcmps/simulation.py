@@ -171,6 +171,16 @@ class Result:
     message: str = ""
     region_names: list[str] = dataclasses.field(default_factory=list)
     phase_names: list[str] = dataclasses.field(default_factory=list)
+    body_names: list[str] = dataclasses.field(default_factory=list)
+
+    def body(self, name: str) -> dict[str, np.ndarray]:
+        """A rigid body's history: ``time``, ``x``, ``y`` (displacement), ``u``, ``v``, ``fx``, ``fy`` (fluid force
+        per unit span) and ``peak_pressure`` (largest wall-particle pressure)."""
+        k = self.body_names.index(name)
+        r = self.records
+        return {"time": r.time, "x": r.body_pos[:, k, 0], "y": r.body_pos[:, k, 1], "u": r.body_vel[:, k, 0],
+                "v": r.body_vel[:, k, 1], "fx": r.body_force[:, k, 0], "fy": r.body_force[:, k, 1],
+                "peak_pressure": r.body_peak[:, k]}
 
     def probe(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(time, pressure) of a pressure probe, or of a region probe's mean pressure."""
@@ -205,6 +215,9 @@ class Result:
             "ms_per_step": round(1e3 * self.wall_s / max(len(r.time), 1), 3),
             "probe_peaks_pa": {n: float(np.max(r.probes[:, k])) for k, n in enumerate(self.probe_names)}
             if len(r.time) else {},
+            "bodies": {n: {"peak_force_y": float(np.max(r.body_force[:, k, 1])), "final_vy": float(r.body_vel[-1, k, 1]),
+                           "peak_pressure": float(np.max(r.body_peak[:, k]))}
+                       for k, n in enumerate(self.body_names)} if len(r.time) else {},
             "output": str(self.path) if self.path else None,
         }
 
@@ -223,11 +236,13 @@ class Simulation:
         gas_phases = tuple(k for k, ph in enumerate(s.phases) if ph.gas)
         if gas_phases and not config.scheme.multiphase:
             raise ConfigError("the scene has a gas phase: it needs scheme.multiphase = true")
-        self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes, s.regions, len(s.phases), gas_phases)
+        self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes, s.regions, len(s.phases), gas_phases,
+                           tuple(s.bodies))
         outside = ~np.asarray(neighbors.inside(jnp.asarray(s.pos), grid))
         if outside.any():
             raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
-        self.state = make_state(s.pos, s.kind, s.phase, s.vel, capacity)
+        body_vel = np.array([[m.vx[0], m.vy[0]] for m in s.bodies]).reshape(-1, 2)
+        self.state = make_state(s.pos, s.kind, s.phase, s.vel, capacity, s.body, s.normal, body_vel)
         self.physics = Physics(
             rho=jnp.array([ph.rho for ph in s.phases]),
             nu=jnp.array([ph.nu for ph in s.phases]),
@@ -298,6 +313,7 @@ class Simulation:
         names = [p.name for p in self.setup.probes]
         region_names = [r.name for r in self.setup.regions]
         phase_names = [ph.name for ph in self.setup.phases]
+        body_names = [b.name for b in self.setup.bodies]
         writer = None
         state, c0 = self.state, 0
         if out is not None and resume:
@@ -306,7 +322,7 @@ class Simulation:
             if int(snap["step"]) % chunk:
                 raise ConfigError(f"{out}: its last snapshot (step {int(snap['step'])}) is not on a chunk boundary")
             c0 = int(snap["step"]) // chunk
-            writer = Writer.reopen(out, names, region_names, phase_names, int(snap["step"]))
+            writer = Writer.reopen(out, names, region_names, phase_names, int(snap["step"]), body_names)
         elif out is not None:
             writer = Writer(
                 out,
@@ -316,6 +332,7 @@ class Simulation:
                 self.state.capacity,
                 region_names,
                 phase_names,
+                body_names,
             )
             writer.snapshot(self.state, self.model.grid)
         bar = None
@@ -361,7 +378,7 @@ class Simulation:
         self.state = state
         stacked = jax.tree.map(lambda *a: np.concatenate(a), *records) if records else None
         result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message,
-                        region_names, phase_names)
+                        region_names, phase_names, body_names)
         if status == "failed":
             raise SimulationError(message, result)
         return result
@@ -373,9 +390,18 @@ class Simulation:
         self.model = self.model.with_grid(
             self.model.grid.with_capacity(int(snap["cell_capacity"]), int(snap["max_neighbors"]))
         )
+        pos = np.stack([snap["x"], snap["y"]])
+        vel = np.stack([snap["u"], snap["v"]])
+        body = np.asarray(self.state.body)
+        first = [int(np.argmax(body == b)) for b in range(len(self.setup.bodies))]  # a particle of each body
+        start = np.asarray(self.state.pos)
+        body_pos = np.array([pos[:, i] - start[:, i] for i in first]).reshape(-1, 2)
+        body_vel = np.array([vel[:, i] for i in first]).reshape(-1, 2)
         return self.state._replace(
-            pos=jnp.asarray(np.stack([snap["x"], snap["y"]])),
-            vel=jnp.asarray(np.stack([snap["u"], snap["v"]])),
+            body_pos=jnp.asarray(body_pos),
+            body_vel=jnp.asarray(body_vel),
+            pos=jnp.asarray(pos),
+            vel=jnp.asarray(vel),
             p=jnp.asarray(snap["p"]),
             kind=jnp.asarray(snap["kind"], dtype=jnp.int32),
             phase=jnp.asarray(snap["phase"], dtype=jnp.int32),

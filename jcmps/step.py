@@ -15,7 +15,9 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 8. position:          r^{k+1} = r^k + Δt u^{k+1}; fluid leaving the domain is deactivated and counted
 
 All operators of one step are evaluated on the predicted geometry r*, so one neighbour list serves the step.
-Wall and dummy particles move with their prescribed velocity (zero for a fixed tank).
+Wall and dummy particles move with their prescribed velocity (zero for a fixed tank). A rigid body's particles
+move with the body's velocity V^{k+1}: prescribed, or V^{k+1} = V^k + Δt (g + F/M) with the fluid force
+F = −Σ p_i n_i ΔS_i over its wall particles at the new pressure (``jcmps.bodies``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from . import multiphase as mp, neighbors, operators as ops, ppe
+from .bodies import BodyMotion
 from .config import Scheme, SolverOptions
 from .kernels import hl_lattice_scale, hs_lattice_scale, lattice_constants
 from .particles import DUMMY, FLUID, INACTIVE, WALL, Physics, State
@@ -46,6 +49,7 @@ class Model:
     regions: tuple[RegionProbe, ...] = ()
     n_phases: int = 1
     gas_phases: tuple[int, ...] = ()
+    bodies: tuple[BodyMotion, ...] = ()
     # Derived lattice constants (filled in __post_init__).
     n0_n: float = field(init=False)
     n0_ppe: float = field(init=False)
@@ -78,7 +82,7 @@ class Model:
 
     def with_grid(self, grid: neighbors.CellGrid) -> Model:
         return Model(self.scheme, self.solver, grid, self.l0, self.probes, self.regions, self.n_phases,
-                     self.gas_phases)
+                     self.gas_phases, self.bodies)
 
 
 class StepRecord(NamedTuple):
@@ -106,6 +110,37 @@ class StepRecord(NamedTuple):
     list_overflow: jax.Array
     max_cell_count: jax.Array
     max_neighbors: jax.Array
+    body_force: jax.Array  # (n_bodies, 2) fluid force per unit span F = −Σ p n ΔS [N/m]
+    body_pos: jax.Array  # (n_bodies, 2) displacement from the start [m]
+    body_vel: jax.Array  # (n_bodies, 2) [m/s]
+    body_peak: jax.Array  # (n_bodies,) largest pressure on the body's wall particles [Pa]
+
+
+def body_forces(p, state: State, n_bodies: int):
+    """(n_bodies, 2) fluid force per unit span on each body, F_b = −Σ_{i ∈ b, wall} p_i n_i ΔS_i."""
+    if n_bodies == 0:
+        return jnp.zeros((0, 2))
+    on_wall = state.kind == WALL
+    return jnp.stack([-jnp.sum(jnp.where(on_wall & (state.body == b), p * state.normal, 0.0), axis=1)
+                      for b in range(n_bodies)])
+
+
+def body_peaks(p, state: State, n_bodies: int):
+    """(n_bodies,) largest pressure on each body's wall particles."""
+    on_wall = state.kind == WALL
+    return jnp.stack([jnp.max(jnp.where(on_wall & (state.body == b), p, -jnp.inf)) for b in range(n_bodies)]) \
+        if n_bodies else jnp.zeros((0,))
+
+
+def advance_bodies(state: State, force, phys: Physics, model: Model):
+    """V^{k+1} of every body: its prescribed velocity at t^{k+1}, or V^k + Δt (g + F/M) in free fall."""
+    out = []
+    for b, motion in enumerate(model.bodies):
+        if motion.mode == "free":
+            out.append(state.body_vel[b] + phys.dt * (phys.gravity + force[b] / motion.mass))
+        else:
+            out.append(motion.prescribed_velocity(state.time + phys.dt))
+    return jnp.stack(out) if out else jnp.zeros((0, 2))
 
 
 def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
@@ -225,6 +260,17 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             vel_new,
         )
 
+    # rigid bodies: force at the new pressure, new body velocity, carried by the body's particles
+    n_bodies = len(model.bodies)
+    force = body_forces(p, state, n_bodies)
+    body_vel = advance_bodies(state, force, phys, model)
+    if n_bodies:
+        on_body = state.body >= 0
+        vel_new = jnp.where(on_body, body_vel[jnp.maximum(state.body, 0)].T, vel_new)
+        body_pos = state.body_pos + dt * body_vel
+    else:
+        body_pos = state.body_pos
+
     # 8. positions; fluid that leaves the domain is deactivated and counted
     pos_new = pos + dt * vel_new
     left = fluid & ~neighbors.inside(pos_new, model.grid)
@@ -243,6 +289,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         step=state.step + 1,
         n_left=state.n_left + jnp.sum(left).astype(jnp.int32),
         anchor=anchor,
+        body=state.body,
+        normal=state.normal,
+        body_pos=body_pos,
+        body_vel=body_vel,
     )
     area = mp.particle_area(n_ppe, model.n0_ppe, model.l0, model.hs_scale)
     interior = fluid & ~gas & ~surface
@@ -251,7 +301,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     mass = jnp.where(fluid_new, rho0 * model.l0**2, 0.0)
     rec = StepRecord(
         time=new.time,
-        probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE)),
+        probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE), body_pos),
         regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
         phase_area=mp.phase_areas(area, phase, fluid_new, model.n_phases),
         front=surge_front(pos_new, fluid_new & ~gas),
@@ -272,6 +322,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         list_overflow=nl.list_overflow,
         max_cell_count=nl.max_cell_count,
         max_neighbors=nl.max_count,
+        body_force=force,
+        body_pos=body_pos,
+        body_vel=body_vel,
+        body_peak=body_peaks(p, state, n_bodies),
     )
     return new, rec
 

@@ -16,6 +16,16 @@
   void and through gas: the no-gas peak wall pressure against the acoustic value ρ_l c_l V, the peak with gas
   against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
   (at the pocket's pressure peak), and the largest change of each phase's area.
+* ``wedge_wagner``: a wedge entering still water at constant V (gravity off, c_l = 50 m/s, i.e. Mach 0.02), deadrise
+  20° and 30°, l0 = 10, 7.5, 5 mm, up to 0.8 of the time the Wagner contact point needs to reach the chines: the
+  force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last three quarters of the run; the through-origin fit
+  F = k t is reported beside it) against von Kármán's π cot²β and Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
+  and C_pmax from the three wedge-face sensors (2 l0 radius): each sensor's peak of its pressure averaged over the
+  time the contact point takes to cross 2 l0, the mean over the sensors, against Zhao & Faltinsen (17.8 at 20°,
+  6.93 at 30°). The metric is the C_pmax error at the finest resolution, worst of the two angles.
+* ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
+  air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
+  exponent, the cushion pressure against the no-escape energy bound, and the plate's momentum balance.
 * ``dambreak_lobovsky``: far-wall sensors 1 and 2 against the measured run of Lobovsky et al. (2014): peak p*
   and its time t* (raw probe signal), and the fraction of the sensor-2 history inside the measured 2.5–97.5 %
   band, t* ∈ [2, 6], both for the raw signal and for a centred moving average over Δt* = 0.02 (3.5 ms at
@@ -333,6 +343,156 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
     }
 
 
+WEDGE_RESOLUTIONS = (0.01, 0.0075, 0.005)
+WEDGE_ANGLES = (20.0, 30.0)
+
+
+def _fit_through_origin(t, f) -> float:
+    """k minimising Σ (f − k t)²."""
+    return float(np.sum(t * f) / np.sum(t * t))
+
+
+def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
+    """One constant-speed wedge entry: force slope and sensor C_pmax (see the module docstring)."""
+    from .scenes.slamming import ZHAO_FALTINSEN_CPMAX, von_karman_force_coefficient, wagner_force_coefficient
+
+    probe = _sim("wedge_entry", [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed",
+                                 "run.progress=false"], overrides)
+    t_end = 0.8 * probe.setup.scales["t_chine"]
+    sim = _sim("wedge_entry", [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed",
+                               f"run.t_end={t_end}", "run.output_interval=0", "run.progress=false"], overrides)
+    res = sim.run()
+    prm, sc = sim.config.params, sim.setup.scales
+    body = res.body("wedge")
+    t, force = body["time"], body["fy"]
+    late = (t >= 0.25 * t_end) & (t <= t_end)
+    # dF/dt from a straight-line fit (the discrete apex, about l0 wide, adds an offset at entry), and the
+    # through-origin fit F = k t beside it
+    k = float(np.polyfit(t[late], force[late], 1)[0]) / (prm.rho * prm.speed**3)
+    k0 = _fit_through_origin(t[late], force[late]) / (prm.rho * prm.speed**3)
+    k_vk, k_w = von_karman_force_coefficient(deadrise), wagner_force_coefficient(deadrise)
+    contact_speed = 0.5 * math.pi * prm.speed / math.tan(math.radians(deadrise))
+    window = 2 * l0 / contact_speed
+    q = sc["dynamic_pressure"]
+    cp = [float(np.max(moving_average(*res.probe(n), window))) / q for n in res.probe_names]
+    cp_raw = [float(np.max(res.probe(n)[1])) / q for n in res.probe_names]
+    ref = ZHAO_FALTINSEN_CPMAX[deadrise]
+    return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
+            "wall_s": round(res.wall_s, 2), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
+            "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
+            "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp)), "cp_sensors": cp,
+            "cp_sensors_raw": cp_raw, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),
+            "curve": (t / sc["t_chine"], moving_average(t, force, window) / (k_w * prm.rho * prm.speed**3
+                                                                           * np.maximum(t, 1e-12)))}
+
+
+def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float = 0.15) -> dict[str, Any]:
+    """Wedge entry at constant speed: force between von Kármán and Wagner, C_pmax vs Zhao & Faltinsen."""
+    rows = [wedge_run(beta, l0, overrides) for beta in WEDGE_ANGLES for l0 in WEDGE_RESOLUTIONS]
+    finest = [r for r in rows if r["l0"] == WEDGE_RESOLUTIONS[-1]]
+    worst = max(r["cp_rel_error"] for r in finest)
+    between = all(0.0 <= r["position"] <= 1.0 for r in finest)
+    if out_dir:
+        curves = [(*r["curve"], f"beta {r['deadrise']:g} deg, l0 = {r['l0']:g} m", "line") for r in rows]
+        curves.append(([0.0, 0.8], [4 / math.pi**2] * 2, "von Karman (4/pi^2 of Wagner)", "line"))
+        curves.append(([0.0, 0.8], [1.0, 1.0], "Wagner", "line"))
+        plotting.comparison(curves, Path(out_dir) / "wedge_force.png", "t / t_chine (Wagner)",
+                            "F / F_Wagner (moving average over 2 l0 of contact travel)",
+                            "Wedge entry at constant speed: vertical force per unit span")
+    for r in rows:
+        r.pop("curve", None)
+    return {
+        "metric": "relative error of C_pmax vs Zhao & Faltinsen at the finest l0, worst deadrise",
+        "value": worst,
+        "tolerance": tolerance,
+        "passed": bool(worst <= tolerance and between),
+        "force_between_von_karman_and_wagner": between,
+        "runs": rows,
+        "n_particles": finest[-1]["n_particles"],
+    }
+
+
+PLATE_SPEEDS = (2.0, 3.0, 4.0)
+
+
+def cushion_bound(mass: float, speed: float, gap: float, width: float, p_atm: float, gamma: float = 1.4,
+                  gravity: float = 9.81) -> tuple[float, float]:
+    """(h_min, p_max) when no air escapes: ½ M V0² + M g (h0 − h) = B ∫_h^h0 p_atm((h0/s)^γ − 1) ds at h = h_min,
+    p_max = p_atm((h0/h_min)^γ − 1) (METHOD.md section 6), solved by bisection in log h."""
+    def work(h):  # B ∫_h^h0 p_atm ((h0/s)^γ − 1) ds
+        return width * p_atm * (gap**gamma * (h ** (1 - gamma) - gap ** (1 - gamma)) / (gamma - 1) - (gap - h))
+
+    def excess(h):
+        return work(h) - (0.5 * mass * speed**2 + mass * gravity * (gap - h))
+
+    lo, hi = 1e-12 * gap, gap
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if excess(mid) > 0 else (lo, mid)
+    h_min = math.sqrt(lo * hi)
+    return h_min, p_atm * ((gap / h_min) ** gamma - 1)
+
+
+def _plate(air: bool, speed: float, overrides):
+    sim = _sim("plate_drop", [f"air={str(air).lower()}", f"speed={speed}", "run.progress=false"], overrides)
+    try:
+        res, stop = sim.run(), None
+    except SimulationError as err:
+        if err.result is None:
+            raise
+        res, stop = err.result, str(err)
+    peak = float(np.max(res.records.probes)) if len(res.records.time) else float("nan")
+    body = res.body("plate")
+    prm = sim.config.params
+    dt = sim.dt
+    # momentum balance of the plate: M ΔV against Σ (M g + F) Δt
+    impulse = float(np.sum(prm.mass * -prm.gravity + body["fy"]) * dt)
+    change = prm.mass * (float(body["v"][-1]) + prm.speed) if len(body["v"]) else 0.0
+    balance = abs(change - impulse) / max(abs(impulse), 1e-30)
+    return sim, res, stop, peak, balance
+
+
+def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float = 0.01) -> dict[str, Any]:
+    """Flat plate on water with and without the air cushion (see the module docstring)."""
+    runs = []
+    for air, speed in [(False, PLATE_SPEEDS[1])] + [(True, v) for v in PLATE_SPEEDS]:
+        sim, res, stop, peak, balance = _plate(air, speed, overrides)
+        prm = sim.config.params
+        row = {"air": air, "speed": speed, "peak_pa": peak, "acoustic_pa": sim.setup.scales["acoustic"],
+               "stopped": stop, "steps": len(res.records.time), "momentum_balance_error": balance,
+               "wall_s": round(res.wall_s, 2), "n_particles": sim.n_particles}
+        if air:
+            p_atm = prm.rho_gas * prm.cs_gas**2 / 1.4
+            h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, p_atm, 1.4, prm.gravity)
+            row.update({"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min})
+        runs.append(row)
+        if out_dir and speed == PLATE_SPEEDS[1]:
+            b = res.body("plate")
+            plotting.comparison([(b["time"] * 1e3, b["peak_pressure"] / 1e3, "largest plate pressure", "line"),
+                                 (res.records.time * 1e3, res.records.probes[:, 0] / 1e3, "centre sensor", "line")],
+                                Path(out_dir) / f"plate_{'air' if air else 'void'}.png", "t [ms]", "p [kPa]",
+                                f"Plate drop at {speed:g} m/s, {'with air' if air else 'in void'}")
+    void, with_air = runs[0], runs[1:]
+    done = [r for r in with_air if r["stopped"] is None]
+    exponent = float("nan")
+    if len(done) >= 3:
+        exponent = float(np.polyfit(np.log([r["speed"] for r in done]), np.log([r["peak_pa"] for r in done]), 1)[0])
+    same = next(r for r in with_air if r["speed"] == void["speed"])
+    balance = max(r["momentum_balance_error"] for r in runs)
+    passed = bool(all(r["stopped"] is None for r in runs) and same["peak_pa"] < void["peak_pa"]
+                  and same["peak_pa"] < same["acoustic_pa"] and all(r["peak_pa"] <= r["cushion_bound_pa"] for r in done)
+                  and balance <= tolerance)
+    return {
+        "metric": "plate momentum balance: |M dV - sum (M g + F) dt| / |sum (M g + F) dt|, worst run",
+        "value": balance,
+        "tolerance": tolerance,
+        "passed": passed,
+        "peak_exponent": exponent,
+        "runs": runs,
+        "n_particles": runs[-1]["n_particles"],
+    }
+
+
 CASES: dict[str, Callable[..., dict[str, Any]]] = {
     "hydrostatic": hydrostatic,
     "dambreak_ko": dambreak_ko,
@@ -340,6 +500,8 @@ CASES: dict[str, Callable[..., dict[str, Any]]] = {
     "piston": piston,
     "gas_column": gas_column,
     "liquid_impact": liquid_impact,
+    "wedge_wagner": wedge_wagner,
+    "plate_cushion": plate_cushion,
 }
 
 

@@ -28,6 +28,8 @@ class SceneSetup:
         regions: region probes (gas pockets: mean pressure and area of one phase in a box).
         ecs_bounds: default (δ_min, δ_max) widening of the gas ECS band.
         dt_max: a scene's own cap on Δt (e.g. a fraction of an oscillation period).
+        body, normal: (M,) rigid-body index of each particle (−1: none) and (2, M) n ΔS of body wall particles.
+        bodies: how each rigid body moves (``jcmps.bodies.BodyMotion``), index = ``body``.
     """
 
     pos: np.ndarray
@@ -45,6 +47,9 @@ class SceneSetup:
     regions: tuple[RegionProbe, ...] = ()
     ecs_bounds: tuple[float, float] = (0.0, 0.0)
     dt_max: float = float("inf")
+    body: np.ndarray | None = None
+    normal: np.ndarray | None = None
+    bodies: tuple = ()
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,174 @@
+"""Rigid bodies: plates, wedges and any convex polygon, made of wall and dummy particles that move as one.
+
+A body is the boundary of a convex polygon sampled at spacing ≈ l0 (its WALL layer, which carries pressure and
+an outward normal times its length element, n_i ΔS_i) and the same polygon offset inwards by k l0, k = 1 ..
+DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. Bodies translate (no rotation: symmetric
+plates and wedges falling vertically), per unit span in 2D.
+
+Motion ([recon], METHOD.md section 4), within the same time step as the fluid:
+
+* ``prescribed``: V(t) interpolated linearly in a table (times, vx, vy), constant beyond its ends;
+* ``free``: M dV/dt = M g + F with the fluid force per unit span F = −Σ_i p_i n_i ΔS_i over the body's wall
+  particles at the new pressure, integrated as V^{k+1} = V^k + Δt (g + F/M), and the body moves with V^{k+1}
+  (the same semi-implicit Euler as the fluid particles).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from .config import ConfigError
+from .particles import DUMMY, WALL
+
+MOTIONS = ("prescribed", "free")
+
+
+@dataclass(frozen=True)
+class BodyMotion:
+    """How a body moves (static: part of the compiled model).
+
+    Attributes:
+        name: the body's name (its HDF5 group ``bodies/<name>``).
+        mass: mass per unit span M [kg/m] (used by ``free``).
+        mode: ``"prescribed"`` or ``"free"``.
+        times, vx, vy: the prescribed velocity table [s, m/s]; for ``free`` the initial velocity is (vx[0], vy[0]).
+    """
+
+    name: str
+    mass: float
+    mode: str = "prescribed"
+    times: tuple[float, ...] = (0.0,)
+    vx: tuple[float, ...] = (0.0,)
+    vy: tuple[float, ...] = (0.0,)
+
+    def __post_init__(self):
+        if self.mode not in MOTIONS:
+            raise ConfigError(f"body {self.name!r}: motion must be one of {MOTIONS}, got {self.mode!r}")
+        if not (self.mass > 0 and math.isfinite(self.mass)):
+            raise ConfigError(f"body {self.name!r}: mass per unit span must be positive and finite, got {self.mass!r}")
+        if not (len(self.times) == len(self.vx) == len(self.vy) >= 1):
+            raise ConfigError(f"body {self.name!r}: the velocity table needs equal, non-empty times, vx and vy")
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise ConfigError(f"body {self.name!r}: the velocity table's times must increase")
+
+    def prescribed_velocity(self, t):
+        """V(t) from the table (linear interpolation, constant outside it): (2,)."""
+        ts = jnp.asarray(self.times)
+        return jnp.stack([jnp.interp(t, ts, jnp.asarray(self.vx)), jnp.interp(t, ts, jnp.asarray(self.vy))])
+
+
+def _orientation(vertices: np.ndarray) -> float:
+    x, y = vertices[:, 0], vertices[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def convex_ccw(vertices) -> np.ndarray:
+    """The vertices as an (n, 2) counter-clockwise array; a clear error if they are not a convex polygon."""
+    v = np.asarray(vertices, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
+        raise ConfigError(f"a body polygon needs at least 3 finite (x, y) vertices, got {vertices!r}")
+    if _orientation(v) < 0:
+        v = v[::-1]
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    if _orientation(v) <= 0 or np.any(cross < -1e-12 * np.max(np.abs(v)) ** 2):
+        raise ConfigError("a body polygon must be convex with a positive area (vertices in order)")
+    return v
+
+
+def offset_inwards(v: np.ndarray, d: float) -> np.ndarray | None:
+    """The convex CCW polygon ``v`` with every edge moved inwards by d (None once it has collapsed)."""
+    if d == 0:
+        return v
+    n = len(v)
+    e = np.roll(v, -1, axis=0) - v
+    t = e / np.linalg.norm(e, axis=1, keepdims=True)
+    inward = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left of a CCW edge is inside
+    p = v + d * inward  # a point on each moved edge
+    out = np.empty_like(v)
+    for k in range(n):  # vertex k joins edge k-1 and edge k
+        a, ta, b, tb = p[k - 1], t[k - 1], p[k], t[k]
+        den = ta[0] * tb[1] - ta[1] * tb[0]
+        s = ((b - a)[0] * tb[1] - (b - a)[1] * tb[0]) / den
+        out[k] = a + s * ta
+    e_new = np.roll(out, -1, axis=0) - out
+    if _orientation(out) <= 0 or np.any(np.sum(e_new * e, axis=1) <= 0):
+        return None
+    return out
+
+
+def sample_boundary(v: np.ndarray, l0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points at the centres of ≈ l0 segments of every edge, and each point's outward normal × segment length.
+
+    Returns (pos (2, M), normal_area (2, M)).
+    """
+    pts, nrm = [], []
+    for k in range(len(v)):
+        a, b = v[k], v[(k + 1) % len(v)]
+        length = float(np.linalg.norm(b - a))
+        m = max(1, round(length / l0))
+        s = (np.arange(m) + 0.5) / m
+        pts.append(a[:, None] + (b - a)[:, None] * s[None, :])
+        t = (b - a) / length
+        outward = np.array([t[1], -t[0]])  # right of a CCW edge is outside
+        nrm.append(np.repeat((outward * length / m)[:, None], m, axis=1))
+    return np.concatenate(pts, axis=1), np.concatenate(nrm, axis=1)
+
+
+def body_particles(vertices, l0: float, dummy_layers: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wall layer on the polygon boundary and up to ``dummy_layers`` dummy layers offset inwards by l0 each.
+
+    Returns (pos (2, M), kind (M,), normal_area (2, M), zero for the dummies).
+    """
+    v = convex_ccw(vertices)
+    pos, normal = sample_boundary(v, l0)
+    parts_pos, parts_kind, parts_n = [pos], [np.full(pos.shape[1], WALL, np.int32)], [normal]
+    for k in range(1, dummy_layers + 1):
+        inner = offset_inwards(v, k * l0)
+        if inner is None:
+            break
+        q, _ = sample_boundary(inner, l0)
+        parts_pos.append(q)
+        parts_kind.append(np.full(q.shape[1], DUMMY, np.int32))
+        parts_n.append(np.zeros_like(q))
+    return np.concatenate(parts_pos, axis=1), np.concatenate(parts_kind), np.concatenate(parts_n, axis=1)
+
+
+def inside_polygon(pts: np.ndarray, vertices, margin: float = 0.0) -> np.ndarray:
+    """(M,) True where the points (2, M) lie inside the convex polygon grown by ``margin``."""
+    v = convex_ccw(vertices)
+    e = np.roll(v, -1, axis=0) - v
+    t = e / np.linalg.norm(e, axis=1, keepdims=True)
+    inward = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    dist = np.einsum("mnk,nk->mn", pts.T[:, None, :] - v[None, :, :], inward)
+    return np.all(dist > -margin, axis=1)
+
+
+def check_clearance(body_pos: np.ndarray, other_pos: np.ndarray, l0: float, what: str) -> None:
+    """A clear error if any body particle starts closer than l0/2 to a particle of ``what``."""
+    if other_pos.shape[1] == 0 or body_pos.shape[1] == 0:
+        return
+    for s in range(0, body_pos.shape[1], 1024):
+        b = body_pos[:, s : s + 1024]
+        d2 = (b[0, :, None] - other_pos[0, None, :]) ** 2 + (b[1, :, None] - other_pos[1, None, :]) ** 2
+        if d2.min() < (0.5 * l0) ** 2:
+            raise ConfigError(f"a body overlaps {what} at the start (closer than l0/2); move it or make it smaller")
+
+
+def wedge_vertices(x_apex: float, y_apex: float, half_width: float, deadrise_deg: float, top: float):
+    """A wedge section: apex at (x_apex, y_apex), bottom faces at the deadrise angle β, vertical chine walls of
+    height ``top`` above the chines (so the section stays thick enough for its dummy layers)."""
+    if not (0 < deadrise_deg < 80):
+        raise ConfigError(f"params.deadrise must be in (0, 80) degrees, got {deadrise_deg!r}")
+    h = half_width * math.tan(math.radians(deadrise_deg))
+    return [(x_apex, y_apex), (x_apex + half_width, y_apex + h), (x_apex + half_width, y_apex + h + top),
+            (x_apex - half_width, y_apex + h + top), (x_apex - half_width, y_apex + h)]
+
+
+def rectangle_vertices(x0: float, y0: float, width: float, height: float):
+    """A rectangle (plate) with lower-left corner (x0, y0)."""
+    return [(x0, y0), (x0 + width, y0), (x0 + width, y0 + height), (x0, y0 + height)]

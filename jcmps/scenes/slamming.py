@@ -1,0 +1,221 @@
+"""Slamming scenes: a wedge entering water and a flat plate falling onto water, with or without air.
+
+Coordinates: the tank's inner faces are x = 0, x = W, y = 0; the still water surface is y = D. Bodies are made by
+``jcmps.bodies`` and placed with ``place_bodies``, which removes the fluid they would overlap and refuses a body
+that starts inside a wall or another body.
+
+* ``wedge_entry``: a wedge section (deadrise β, half-width b, vertical chine walls) whose apex starts at the
+  surface, entering at a constant speed V (``motion = "prescribed"``) or in free fall from V (``"free"``, mass M
+  per unit span). Wagner: wetted half-width c = (π/2) V t cot β, F = (π³/4) ρ V³ t cot²β, von Kármán
+  F = ρ π V³ t cot²β, C_pmax = p_max / (½ ρ V²) (Zhao & Faltinsen 1993: 17.8 at 20°, 6.93 at 30°).
+* ``plate_drop``: a flat plate (width B, thickness T, mass M per unit span) released at speed V0 at height h0
+  above flat water; ``air = true`` fills the tank above the water with gas, so the plate must push the air out of
+  the closing gap (the air cushion); ``air = false`` drops it in void. The liquid has a finite (artificial) sound
+  speed c_l, resolved by the time step, so the no-air impact is bounded by ρ_l c_l V.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import bodies
+from ..bodies import BodyMotion
+from ..config import ConfigError, Phase, RunOptions
+from ..particles import FLUID
+from ..probes import Probe
+from . import geometry
+from .base import SceneSetup, SceneSpec, param, positive, register
+from .multiphase import MULTIPHASE
+
+FLUID_CLEARANCE = 0.75  # fluid closer than this many l0 to a body's surface is removed when the body is placed
+
+
+def place_bodies(pos, kind, phase, vel, l0: float, shapes: list[tuple[list, BodyMotion]]):
+    """Add rigid bodies (polygon vertices, motion) to a scene's particle arrays.
+
+    Fluid inside a body or closer than ``FLUID_CLEARANCE`` l0 to it is removed; a body closer than l0/2 to the
+    tank's particles or to another body is an error. Body particles start with the body's initial velocity.
+    Returns (pos, kind, phase, vel, body, normal).
+    """
+    body = np.full(pos.shape[1], -1, np.int32)
+    normal = np.zeros_like(pos)
+    placed = []
+    for b, (vertices, motion) in enumerate(shapes):
+        bp, bk, bn = bodies.body_particles(vertices, l0)
+        solid = kind != FLUID
+        bodies.check_clearance(bp, pos[:, solid & (body < 0)], l0, "the tank walls")
+        for other in placed:
+            bodies.check_clearance(bp, other, l0, "another body")
+        keep = ~((kind == FLUID) & bodies.inside_polygon(pos, vertices, FLUID_CLEARANCE * l0))
+        pos, kind, phase, vel, body, normal = (a[..., keep] for a in (pos, kind, phase, vel, body, normal))
+        bv = np.repeat(np.array([[motion.vx[0]], [motion.vy[0]]]), bp.shape[1], axis=1)
+        pos = np.concatenate([pos, bp], axis=1)
+        kind = np.concatenate([kind, bk])
+        phase = np.concatenate([phase, np.zeros(len(bk), np.int32)])
+        vel = np.concatenate([vel, bv], axis=1)
+        body = np.concatenate([body, np.full(len(bk), b, np.int32)])
+        normal = np.concatenate([normal, bn], axis=1)
+        placed.append(bp)
+    return pos, kind, phase, vel, body, normal
+
+
+def _motion(name: str, mode: str, mass: float, vy: float) -> BodyMotion:
+    positive("mass", mass)
+    return BodyMotion(name, mass, mode, (0.0,), (0.0,), (vy,))
+
+
+def _surface_sensors(vertices, fractions, l0: float, body: int, prefix: str) -> tuple[Probe, ...]:
+    """Sensors on the first edge of a polygon going right from vertex 0 (the bottom face), at given fractions."""
+    (x0, y0), (x1, y1) = vertices[0], vertices[1]
+    return tuple(Probe(f"{prefix}{k}", x0 + f * (x1 - x0), y0 + f * (y1 - y0), 2 * l0, body)
+                 for k, f in enumerate(fractions))
+
+
+@dataclass(frozen=True)
+class WedgeParams:
+    l0: float = param(0.005, "particle spacing [m]")
+    tank_width: float = param(0.75, "tank width [m]")
+    depth: float = param(0.3, "water depth D [m]")
+    half_width: float = param(0.15, "wedge half-width b [m]")
+    deadrise: float = param(20.0, "deadrise angle beta [deg]")
+    chine_height: float = param(0.04, "height of the vertical chine walls above the chines [m]")
+    speed: float = param(1.0, "entry speed V (initial speed in free fall) [m/s]")
+    motion: str = param("prescribed", "prescribed (constant V) or free (free fall from V)")
+    mass: float = param(50.0, "wedge mass per unit span M [kg/m] (free fall)")
+    gravity: float = param(0.0, "gravitational acceleration [m/s^2] (0: the similarity solutions' setting)")
+    rho: float = param(1000.0, "water density [kg/m^3]")
+    nu: float = param(1.0e-6, "water kinematic viscosity [m^2/s]")
+    cs: float = param(float("inf"), "water sound speed [m/s] (inf: incompressible)")
+    sensors: tuple[float, ...] = param((0.25, 0.5, 0.75), "sensors on the right bottom face at these fractions of b")
+
+
+def wagner_force_coefficient(beta_deg: float) -> float:
+    """F / (ρ V³ t) of Wagner's theory, (π³/4) cot²β."""
+    return math.pi**3 / 4 / math.tan(math.radians(beta_deg)) ** 2
+
+
+def von_karman_force_coefficient(beta_deg: float) -> float:
+    """F / (ρ V³ t) of von Kármán's theory, π cot²β."""
+    return math.pi / math.tan(math.radians(beta_deg)) ** 2
+
+
+ZHAO_FALTINSEN_CPMAX = {10.0: 77.8, 20.0: 17.8, 30.0: 6.93}  # similarity solution (METHOD.md section 6)
+
+
+def build_wedge(p: WedgeParams) -> SceneSetup:
+    for name in ("l0", "depth", "half_width", "chine_height", "speed"):
+        positive(name, getattr(p, name))
+    if p.motion not in bodies.MOTIONS:
+        raise ConfigError(f"params.motion must be one of {bodies.MOTIONS}, got {p.motion!r}")
+    if 2 * p.half_width >= p.tank_width:
+        raise ConfigError(f"params.half_width = {p.half_width} leaves no room in tank_width = {p.tank_width}")
+    water = Phase("water", p.rho, p.nu, p.cs)
+    water.validate("params")
+    wall_height = geometry.cells_along(p.depth, p.l0, "depth") * p.l0 + 2 * p.half_width
+    walls = geometry.tank(p.tank_width, _snap(wall_height, p.l0), p.l0)
+    fluid = geometry.fluid_block(0.0, 0.0, p.tank_width, p.depth, p.l0)
+    pos, kind = geometry.assemble([walls, fluid])
+    phase = np.zeros(len(kind), np.int32)
+    vel = np.zeros_like(pos)
+    apex = (p.tank_width / 2, p.depth)
+    vertices = bodies.wedge_vertices(*apex, p.half_width, p.deadrise, p.chine_height)
+    motion = _motion("wedge", p.motion, p.mass, -p.speed)
+    pos, kind, phase, vel, body, normal = place_bodies(pos, kind, phase, vel, p.l0, [(vertices, motion)])
+    probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "wedge_")
+    lower, upper = geometry.domain(p.tank_width, _snap(wall_height, p.l0), p.l0, headroom=p.half_width)
+    contact_speed = 0.5 * math.pi * p.speed / math.tan(math.radians(p.deadrise))
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(water,), probes=probes, lower=lower,
+        upper=upper, u_ref=max(p.speed, contact_speed), gravity=(0.0, -p.gravity), body=body, normal=normal,
+        bodies=(motion,),
+        scales={"V": p.speed, "beta": p.deadrise, "half_width": p.half_width,
+                "t_chine": p.half_width / contact_speed, "dynamic_pressure": 0.5 * p.rho * p.speed**2},
+    )
+
+
+def _snap(length: float, l0: float) -> float:
+    return math.ceil(length / l0 - 1e-9) * l0
+
+
+@dataclass(frozen=True)
+class PlateParams:
+    l0: float = param(0.005, "particle spacing [m]")
+    tank_width: float = param(0.6, "tank width [m]")
+    depth: float = param(0.15, "water depth [m]")
+    plate_width: float = param(0.2, "plate width B [m]")
+    plate_thickness: float = param(0.04, "plate thickness [m]")
+    gap: float = param(0.02, "initial air gap h0 between plate and water [m]")
+    speed: float = param(3.0, "initial (impact) speed V0 of the plate [m/s]")
+    mass: float = param(20.0, "plate mass per unit span M [kg/m]")
+    air: bool = param(True, "fill the tank above the water with gas (false: void)")
+    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
+    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
+    cs_liquid: float = param(100.0, "liquid (artificial) sound speed c_l [m/s]")
+    rho_gas: float = param(1.2, "gas density [kg/m^3]")
+    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
+    cs_gas: float = param(340.0, "gas sound speed [m/s]")
+    air_height: float = param(0.08, "height of the gas layer above the water [m] (air = true)")
+    acoustic_courant: float = param(0.5, "c_l dt / l0")
+    gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
+    sensors: tuple[float, ...] = param((0.5, 0.75), "sensors on the plate's lower face at these fractions of B")
+
+
+def build_plate(p: PlateParams) -> SceneSetup:
+    for name in ("l0", "depth", "plate_width", "plate_thickness", "gap", "air_height", "acoustic_courant"):
+        positive(name, getattr(p, name))
+    if p.plate_width >= p.tank_width:
+        raise ConfigError(f"params.plate_width = {p.plate_width} must be below tank_width = {p.tank_width}")
+    if p.air and p.gap + p.plate_thickness > p.air_height:
+        raise ConfigError("params.air_height must cover the gap and the plate (air = true)")
+    liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
+    liquid.validate("params")
+    phases = (liquid,)
+    height = _snap(p.depth + max(p.air_height, p.gap + p.plate_thickness) + 2 * p.l0, p.l0)
+    walls = geometry.tank(p.tank_width, height, p.l0)
+    water, wk = geometry.fluid_block(0.0, 0.0, p.tank_width, p.depth, p.l0)
+    parts_pos, parts_kind, parts_phase = [walls[0], water], [walls[1], wk], [np.zeros(len(walls[1]), np.int32),
+                                                                             np.zeros(len(wk), np.int32)]
+    if p.air:
+        gas = Phase("gas", p.rho_gas, p.nu_gas, p.cs_gas, gas=True)
+        gas.validate("params.gas")
+        phases = (liquid, gas)
+        air, ak = geometry.fluid_block(0.0, p.depth, p.tank_width, _snap(p.air_height, p.l0), p.l0)
+        parts_pos.append(air)
+        parts_kind.append(ak)
+        parts_phase.append(np.ones(len(ak), np.int32))
+    pos = np.concatenate(parts_pos, axis=1)
+    kind = np.concatenate(parts_kind)
+    phase = np.concatenate(parts_phase)
+    vel = np.zeros_like(pos)
+    x0 = 0.5 * (p.tank_width - p.plate_width)
+    y0 = p.depth + p.gap
+    vertices = bodies.rectangle_vertices(x0, y0, p.plate_width, p.plate_thickness)
+    motion = _motion("plate", "free", p.mass, -p.speed)
+    pos, kind, phase, vel, body, normal = place_bodies(pos, kind, phase, vel, p.l0, [(vertices, motion)])
+    probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "plate_")
+    lower, upper = geometry.domain(p.tank_width, height, p.l0, headroom=0.5 * p.tank_width)
+    return SceneSetup(
+        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=phases, probes=probes, lower=lower, upper=upper,
+        u_ref=p.speed, gravity=(0.0, -p.gravity), dt_max=p.acoustic_courant * p.l0 / p.cs_liquid, body=body,
+        normal=normal, bodies=(motion,),
+        scales={"acoustic": p.rho_liquid * p.cs_liquid * p.speed, "V": p.speed, "gap": p.gap,
+                "plate_width": p.plate_width, "mass": p.mass},
+    )
+
+
+register(
+    SceneSpec(
+        "wedge_entry", WedgeParams, build_wedge, RunOptions(t_end=0.03, courant=0.1, output_interval=0.005),
+        "wedge (deadrise, half-width) entering flat water at constant speed or in free fall",
+    )
+)
+register(
+    SceneSpec(
+        "plate_drop", PlateParams, build_plate,
+        RunOptions(t_end=0.02, courant=0.5, output_interval=0.002, chunk_steps=100),
+        "flat plate falling onto flat water, with the air cushion (air=true) or in void", MULTIPHASE,
+    )
+)

@@ -1,0 +1,128 @@
+"""Rigid bodies: geometry of the particle layers, the pressure force, prescribed and free motion, input errors."""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcmps import bodies
+from jcmps.config import ConfigError
+from jcmps.particles import DUMMY, WALL, make_state
+from jcmps.simulation import Simulation, load_config
+from jcmps.step import body_forces
+from jcmps.validate import cushion_bound
+
+WEDGE = bodies.wedge_vertices(0.0, 0.0, 0.15, 20.0, 0.04)
+
+
+def _perimeter(v):
+    v = np.asarray(v, float)
+    return float(np.sum(np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1)))
+
+
+def _area(v):
+    v = np.asarray(v, float)
+    return 0.5 * abs(float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])))
+
+
+@pytest.mark.parametrize("vertices", [WEDGE, bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04)])
+def test_body_layers_lie_on_the_polygon_and_its_inward_offsets(vertices):
+    l0 = 0.005
+    pos, kind, normal = bodies.body_particles(vertices, l0)
+    wall = kind == WALL
+    # the wall layer's n ΔS close the polygon (Σ n ΔS = 0) and add up to its perimeter
+    np.testing.assert_allclose(normal[:, wall].sum(axis=1), 0.0, atol=1e-12)
+    assert np.sum(np.linalg.norm(normal[:, wall], axis=0)) == pytest.approx(_perimeter(vertices), rel=1e-12)
+    assert np.all(normal[:, ~wall] == 0)
+    # spacing ≈ l0 along the wall; dummies inside, at whole multiples of l0 from the surface
+    assert np.all(np.abs(np.linalg.norm(normal[:, wall], axis=0) / l0 - 1) < 0.5)
+    assert np.all(bodies.inside_polygon(pos[:, kind == DUMMY], vertices, 0.0))
+    assert not np.any(bodies.inside_polygon(pos[:, wall], vertices, -1e-9))  # on the boundary, not inside
+    assert np.sum(kind == DUMMY) > 2 * np.sum(wall)
+
+
+def test_force_of_a_linear_pressure_is_archimedes_exactly():
+    """For p linear in y the midpoint sum −Σ p n ΔS is exact: a uniform p gives no force, a hydrostatic
+    p = ρ g (D − y) gives F = ρ g × area upwards."""
+    pos, kind, normal = bodies.body_particles(WEDGE, 0.005)
+    state = make_state(pos, kind, body=np.zeros(len(kind), np.int32), normal=normal, body_vel=np.zeros((1, 2)))
+    rho, g, depth = 1000.0, 9.81, 0.5
+    uniform = body_forces(jnp.full(len(kind), 1234.0), state, 1)
+    np.testing.assert_allclose(np.asarray(uniform), 0.0, atol=1e-9)
+    hydro = body_forces(rho * g * (depth - state.pos[1]), state, 1)
+    np.testing.assert_allclose(np.asarray(hydro)[0], [0.0, rho * g * _area(WEDGE)], rtol=1e-12, atol=1e-9)
+
+
+def test_body_input_errors():
+    with pytest.raises(ConfigError, match="mass"):
+        bodies.BodyMotion("b", 0.0)
+    with pytest.raises(ConfigError, match="motion"):
+        bodies.BodyMotion("b", 1.0, "wobbly")
+    with pytest.raises(ConfigError, match="convex"):
+        bodies.convex_ccw([(0, 0), (1, 0), (0.2, 0.2), (0, 1)])
+    with pytest.raises(ConfigError, match="mass"):
+        Simulation(load_config("wedge_entry", ["mass=-1", "motion=free"]))
+    from jcmps.scenes import geometry
+    from jcmps.scenes.slamming import place_bodies
+
+    l0 = 0.01
+    pos, kind = geometry.tank(0.5, 0.3, l0)
+    args = (pos, kind, np.zeros(len(kind), np.int32), np.zeros_like(pos), l0)
+    motion = bodies.BodyMotion("b", 1.0)
+    with pytest.raises(ConfigError, match="tank walls"):  # a plate through the right wall
+        place_bodies(*args, [(bodies.rectangle_vertices(0.3, 0.1, 0.25, 0.05), motion)])
+    with pytest.raises(ConfigError, match="another body"):
+        place_bodies(*args, [(bodies.rectangle_vertices(0.1, 0.1, 0.1, 0.05), motion),
+                             (bodies.rectangle_vertices(0.15, 0.12, 0.1, 0.05), motion)])
+    with pytest.raises(ConfigError, match="deadrise"):
+        Simulation(load_config("wedge_entry", ["deadrise=85"]))
+
+
+def test_prescribed_motion_moves_body_particles_and_sensors(tmp_path):
+    sim = Simulation(load_config("wedge_entry", ["l0=0.01", "run.t_end=0.003", "run.progress=false"]))
+    start = np.asarray(sim.state.pos)
+    on_body = np.asarray(sim.state.body) == 0
+    res = sim.run(out=tmp_path / "w.h5")
+    b = res.body("wedge")
+    np.testing.assert_allclose(b["v"], -1.0)
+    np.testing.assert_allclose(b["y"], -res.records.time, rtol=1e-9)
+    moved = np.asarray(res.state.pos)[:, on_body] - start[:, on_body]
+    np.testing.assert_allclose(moved[1], b["y"][-1], rtol=1e-9)
+    np.testing.assert_allclose(moved[0], 0.0, atol=1e-15)
+    with h5py.File(tmp_path / "w.h5") as f:
+        np.testing.assert_allclose(f["bodies/wedge/y"][()], b["y"])
+        np.testing.assert_allclose(f["bodies/wedge/fy"][()], b["fy"])
+    assert np.all(b["fy"][-5:] > 0)  # the water pushes back on the entering wedge
+
+
+def test_free_fall_in_void_follows_gravity_and_the_momentum_balance_closes():
+    sim = Simulation(load_config("plate_drop", ["air=false", "l0=0.01", "gap=0.05", "speed=1", "run.t_end=0.004",
+                                                "run.progress=false"]))
+    res = sim.run()
+    b = res.body("plate")
+    np.testing.assert_allclose(b["v"], -1.0 - 9.81 * res.records.time, rtol=1e-12)
+    np.testing.assert_allclose(b["fy"], 0.0, atol=1e-12)
+
+
+def test_plate_momentum_balance_through_an_impact():
+    """M ΔV = Σ (M g + F) Δt over an impact in void (the recorded force is the one that moved the plate)."""
+    from jcmps.validate import _plate
+
+    sim, res, stop, peak, balance = _plate(False, 3.0, ["l0=0.01", "run.t_end=0.01"])
+    assert stop is None
+    b = res.body("plate")
+    assert np.max(b["fy"]) > 1000 and b["v"][-1] > -3.0  # it hit the water and slowed down
+    assert balance < 1e-9
+
+
+def test_cushion_bound_energy_balance():
+    mass, speed, gap, width, p_atm = 20.0, 3.0, 0.02, 0.2, 1.0e5
+    h, p = cushion_bound(mass, speed, gap, width, p_atm, 1.4, 0.0)
+    work = width * p_atm * (gap**1.4 * (h**-0.4 - gap**-0.4) / 0.4 - (gap - h))
+    assert work == pytest.approx(0.5 * mass * speed**2, rel=1e-9)
+    assert p == pytest.approx(p_atm * ((gap / h) ** 1.4 - 1), rel=1e-12)
+    assert cushion_bound(mass, 2 * speed, gap, width, p_atm, 1.4, 0.0)[1] > p
