@@ -1,7 +1,7 @@
 """Rigid bodies: plates, wedges and any convex polygon, made of wall and dummy particles that move as one.
 
-A body is the boundary of a convex polygon sampled at spacing ≈ l0 (its WALL layer, which carries pressure and
-an outward normal times its length element, n_i ΔS_i) and the same polygon offset inwards by k l0, k = 1 ..
+A body is the boundary of a convex polygon sampled at its vertices and at spacing ≈ l0 along its edges (its WALL
+layer, which carries pressure and an outward normal times its length element, n_i ΔS_i) and the same polygon offset inwards by k l0, k = 1 ..
 DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. Bodies translate (no rotation: symmetric
 plates and wedges falling vertically), per unit span in 2D.
 
@@ -102,20 +102,27 @@ def offset_inwards(v: np.ndarray, d: float) -> np.ndarray | None:
 
 
 def sample_boundary(v: np.ndarray, l0: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points at the centres of ≈ l0 segments of every edge, and each point's outward normal × segment length.
+    """Points on the polygon's boundary: every vertex and ≈ l0-spaced points along each edge, with each point's
+    outward normal times its length element (trapezoid weights: a vertex gets half a segment of each of its edges,
+    so −Σ p n ΔS is exact for a linear p, and the corners, where the fluid would leak in, are filled).
 
     Returns (pos (2, M), normal_area (2, M)).
     """
+    n = len(v)
     pts, nrm = [], []
-    for k in range(len(v)):
-        a, b = v[k], v[(k + 1) % len(v)]
+    segments = []
+    for k in range(n):
+        a, b = v[k], v[(k + 1) % n]
         length = float(np.linalg.norm(b - a))
         m = max(1, round(length / l0))
-        s = (np.arange(m) + 0.5) / m
-        pts.append(a[:, None] + (b - a)[:, None] * s[None, :])
         t = (b - a) / length
-        outward = np.array([t[1], -t[0]])  # right of a CCW edge is outside
-        nrm.append(np.repeat((outward * length / m)[:, None], m, axis=1))
+        segments.append((a, b, m, np.array([t[1], -t[0]]) * length / m))  # right of a CCW edge is outside
+    for k, (a, b, m, seg_normal) in enumerate(segments):
+        s = np.arange(m) / m  # s = 0 is the vertex a
+        pts.append(a[:, None] + (b - a)[:, None] * s[None, :])
+        w = np.repeat(seg_normal[:, None], m, axis=1)
+        w[:, 0] = 0.5 * (seg_normal + segments[k - 1][3])  # the vertex: half of this edge's and the previous one's
+        nrm.append(w)
     return np.concatenate(pts, axis=1), np.concatenate(nrm, axis=1)
 
 
@@ -148,15 +155,20 @@ def inside_polygon(pts: np.ndarray, vertices, margin: float = 0.0) -> np.ndarray
     return np.all(dist > -margin, axis=1)
 
 
+CLEARANCE = 0.75  # [l0]: more than the 0.71 l0 a point inside a lattice region can be from its nearest particle
+
+
 def check_clearance(body_pos: np.ndarray, other_pos: np.ndarray, l0: float, what: str) -> None:
-    """A clear error if any body particle starts closer than l0/2 to a particle of ``what``."""
+    """A clear error if any body particle starts closer than 0.75 l0 to a particle of ``what`` (so a body
+    reaching into a wall made of lattice particles is always caught)."""
     if other_pos.shape[1] == 0 or body_pos.shape[1] == 0:
         return
     for s in range(0, body_pos.shape[1], 1024):
         b = body_pos[:, s : s + 1024]
         d2 = (b[0, :, None] - other_pos[0, None, :]) ** 2 + (b[1, :, None] - other_pos[1, None, :]) ** 2
-        if d2.min() < (0.5 * l0) ** 2:
-            raise ConfigError(f"a body overlaps {what} at the start (closer than l0/2); move it or make it smaller")
+        if d2.min() < (CLEARANCE * l0) ** 2:
+            raise ConfigError(f"a body overlaps {what} at the start (closer than {CLEARANCE} l0); move it or make it"
+                              " smaller")
 
 
 def wedge_vertices(x_apex: float, y_apex: float, half_width: float, deadrise_deg: float, top: float):

@@ -36,10 +36,17 @@ def test_body_layers_lie_on_the_polygon_and_its_inward_offsets(vertices):
     wall = kind == WALL
     # the wall layer's n ΔS close the polygon (Σ n ΔS = 0) and add up to its perimeter
     np.testing.assert_allclose(normal[:, wall].sum(axis=1), 0.0, atol=1e-12)
-    assert np.sum(np.linalg.norm(normal[:, wall], axis=0)) == pytest.approx(_perimeter(vertices), rel=1e-12)
+    # divergence theorem, exact for linear integrands: ∮ x n_x dS = ∮ y n_y dS = area, ∮ x n_y dS = 0
+    x, y = pos[:, wall]
+    nx, ny = normal[:, wall]
+    assert np.sum(x * nx) == pytest.approx(_area(vertices), rel=1e-12)
+    assert np.sum(y * ny) == pytest.approx(_area(vertices), rel=1e-12)
+    assert abs(np.sum(x * ny)) < 1e-12
+    assert np.sum(np.linalg.norm(normal[:, wall], axis=0)) <= _perimeter(vertices) + 1e-12
     assert np.all(normal[:, ~wall] == 0)
     # spacing ≈ l0 along the wall; dummies inside, at whole multiples of l0 from the surface
-    assert np.all(np.abs(np.linalg.norm(normal[:, wall], axis=0) / l0 - 1) < 0.5)
+    gaps = np.linalg.norm(np.diff(pos[:, wall], axis=1), axis=0)
+    assert np.all(gaps < 1.5 * l0)
     assert np.all(bodies.inside_polygon(pos[:, kind == DUMMY], vertices, 0.0))
     assert not np.any(bodies.inside_polygon(pos[:, wall], vertices, -1e-9))  # on the boundary, not inside
     assert np.sum(kind == DUMMY) > 2 * np.sum(wall)
@@ -126,3 +133,43 @@ def test_cushion_bound_energy_balance():
     assert work == pytest.approx(0.5 * mass * speed**2, rel=1e-9)
     assert p == pytest.approx(p_atm * ((gap / h) ** 1.4 - 1), rel=1e-12)
     assert cushion_bound(mass, 2 * speed, gap, width, p_atm, 1.4, 0.0)[1] > p
+
+
+def test_a_floating_body_carries_its_weight_archimedes():
+    """A free rectangle with M = ρ B d released at its Archimedes draft d: over 0.3 s its mean fluid force is Mg
+    within 5 % and it stays within l0 of the draft."""
+    from dataclasses import dataclass
+
+    from jcmps.config import Phase, RunOptions
+    from jcmps.scenes import geometry
+    from jcmps.scenes.base import SceneSetup, SceneSpec, param, register
+    from jcmps.scenes.slamming import place_bodies
+
+    @dataclass(frozen=True)
+    class FloatParams:
+        l0: float = param(0.01, "spacing")
+        draft: float = param(0.05, "draft")
+
+    def build(p):
+        width, depth, b, h = 0.5, 0.2, 0.2, 0.1
+        walls = geometry.tank(width, 0.4, p.l0)
+        water = geometry.fluid_block(0.0, 0.0, width, depth, p.l0)
+        pos, kind = geometry.assemble([walls, water])
+        mass = 1000.0 * b * p.draft
+        verts = bodies.rectangle_vertices(0.5 * (width - b), depth - p.draft, b, h)
+        pos, kind, phase, vel, body, normal = place_bodies(pos, kind, np.zeros(len(kind), np.int32),
+                                                           np.zeros_like(pos), p.l0,
+                                                           [(verts, bodies.BodyMotion("box", mass, "free"))])
+        lower, upper = geometry.domain(width, 0.4, p.l0)
+        return SceneSetup(pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(Phase("water", 1000.0, 1e-6),),
+                          probes=(), lower=lower, upper=upper, u_ref=math.sqrt(2 * 9.81 * depth), body=body,
+                          normal=normal, bodies=(bodies.BodyMotion("box", mass, "free"),), scales={"mass": mass})
+
+    register(SceneSpec("_floating_box", FloatParams, build, RunOptions(t_end=0.3), "test only"))
+    sim = Simulation(load_config("_floating_box", ["run.progress=false"]))
+    res = sim.run()
+    b = res.body("box")
+    late = res.records.time > 0.1
+    weight = sim.setup.scales["mass"] * 9.81
+    assert np.mean(b["fy"][late]) == pytest.approx(weight, rel=0.05)
+    assert np.max(np.abs(b["y"])) < sim.setup.l0

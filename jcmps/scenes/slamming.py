@@ -36,8 +36,8 @@ FLUID_CLEARANCE = 0.75  # fluid closer than this many l0 to a body's surface is 
 def place_bodies(pos, kind, phase, vel, l0: float, shapes: list[tuple[list, BodyMotion]]):
     """Add rigid bodies (polygon vertices, motion) to a scene's particle arrays.
 
-    Fluid inside a body or closer than ``FLUID_CLEARANCE`` l0 to it is removed; a body closer than l0/2 to the
-    tank's particles or to another body is an error. Body particles start with the body's initial velocity.
+    Fluid inside a body or closer than ``FLUID_CLEARANCE`` l0 to it is removed; a body closer than 0.75 l0 to the
+    tank's particles, or overlapping another body, is an error. Body particles start with the body's initial velocity.
     Returns (pos, kind, phase, vel, body, normal).
     """
     body = np.full(pos.shape[1], -1, np.int32)
@@ -47,8 +47,11 @@ def place_bodies(pos, kind, phase, vel, l0: float, shapes: list[tuple[list, Body
         bp, bk, bn = bodies.body_particles(vertices, l0)
         solid = kind != FLUID
         bodies.check_clearance(bp, pos[:, solid & (body < 0)], l0, "the tank walls")
-        for other in placed:
-            bodies.check_clearance(bp, other, l0, "another body")
+        for other_pos, other_vertices in placed:
+            bodies.check_clearance(bp, other_pos, l0, "another body")
+            if bodies.inside_polygon(bp, other_vertices, 0.5 * l0).any() or bodies.inside_polygon(
+                    other_pos, vertices, 0.5 * l0).any():
+                raise ConfigError("a body overlaps another body at the start; move it or make it smaller")
         keep = ~((kind == FLUID) & bodies.inside_polygon(pos, vertices, FLUID_CLEARANCE * l0))
         pos, kind, phase, vel, body, normal = (a[..., keep] for a in (pos, kind, phase, vel, body, normal))
         bv = np.repeat(np.array([[motion.vx[0]], [motion.vy[0]]]), bp.shape[1], axis=1)
@@ -58,7 +61,7 @@ def place_bodies(pos, kind, phase, vel, l0: float, shapes: list[tuple[list, Body
         vel = np.concatenate([vel, bv], axis=1)
         body = np.concatenate([body, np.full(len(bk), b, np.int32)])
         normal = np.concatenate([normal, bn], axis=1)
-        placed.append(bp)
+        placed.append((bp, vertices))
     return pos, kind, phase, vel, body, normal
 
 
