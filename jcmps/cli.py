@@ -4,6 +4,7 @@
     jcmps run --resume FILE.h5
     jcmps scenes
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
+    jcmps report accuracy|stability [--quick] --out DIR
 
 SCENE is a built-in scene name or a TOML file (default: ``dam_break``). User errors (unknown scene, unknown or
 mistyped key, non-physical value, too large a time step) print one line ``jcmps: error: ...`` and exit with
@@ -38,6 +39,11 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--out", default=None, help="folder for the comparison PNGs")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    rp = sub.add_parser("report", help="work-precision (accuracy) or stability report: CSV, JSON and PNGs")
+    rp.add_argument("which", choices=("accuracy", "stability"))
+    rp.add_argument("--quick", action="store_true", help="the short version (CI runs it)")
+    rp.add_argument("--out", required=True, help="output folder")
+    rp.add_argument("--peers", default=None, help="peer figures folder (default: ../shared/peers beside the data)")
     return ap
 
 
@@ -96,6 +102,23 @@ def _cmd_validate(args) -> int:
     return 0 if res["passed"] else 1
 
 
+def _cmd_report(args) -> int:
+    from . import report
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    if args.which == "accuracy":
+        rows = report.accuracy(quick=args.quick, out=args.out, peers=args.peers, log=log)
+        bad = [r for r in rows if r["status"] != "ok"]
+        print(json.dumps({"report": "accuracy", "rows": len(rows), "stopped": len(bad), "out": args.out}))
+    else:
+        rows = report.stability(quick=args.quick, out=args.out, log=log)
+        counts = {k: sum(r["outcome"] == k for r in rows) for k in ("completed", "stopped", "refused", "crashed")}
+        print(json.dumps({"report": "stability", "rows": len(rows), **counts, "out": args.out}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .config import ConfigError
@@ -103,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     from .simulation import SimulationError
 
     try:
-        return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate}[args.command](args)
+        return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate,
+                "report": _cmd_report}[args.command](args)
     except ConfigError as e:
         print(f"jcmps: error: {e}", file=sys.stderr)
         return 2

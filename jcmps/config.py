@@ -67,6 +67,10 @@ class Scheme:
             free surface gives 0.28 at re = 2.1 l0, an interior particle a few hundredths); or, whatever the
             asymmetry, where n_i < surface_beta_low · n0 (isolated particles).
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
+        fds: with ``multiphase``, smooth the density at phase interfaces (FDS, ``jcmps.multiphase``); off, every
+            particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
+        gas_ecs: with ``multiphase`` and ``ecs``, compensate gas particles only outside their EOS band (the
+            paper's modified ECS); off, gas particles are pulled back to n0 like the liquid (the standard ECS).
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -89,6 +93,8 @@ class Scheme:
     surface_asymmetry: float = 0.1
     surface_beta_low: float = 0.8
     multiphase: bool = False
+    fds: bool = True
+    gas_ecs: bool = True
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -125,6 +131,10 @@ class SolverOptions:
         max_iters: iteration cap per solve.
         warm_start: start from the previous step's pressure.
         stop_on_failure: stop the run when a solve does not reach ``tol`` (otherwise it is reported).
+        max_n_ratio: the run stops (a blow-up) when a fluid particle's number density exceeds this many n0
+            (particles piled onto each other; measured peaks in dam breaks: 1.42 n0, 1.72 n0 with classic MPS).
+        min_n_ratio: ... or when a fluid particle off the free surface, with neighbours, falls below this many
+            n0 (a gas expanded far past what a gauge pressure above −p_atm allows under a linear EOS).
     """
 
     method: Literal["cg", "gmres"] = "cg"
@@ -132,11 +142,15 @@ class SolverOptions:
     max_iters: int = 2000
     warm_start: bool = True
     stop_on_failure: bool = True
+    max_n_ratio: float = 2.5
+    min_n_ratio: float = 0.2
 
     def validate(self) -> None:
         _check_choice("solver.method", self.method, ("cg", "gmres"))
         _check_range("solver.tol", self.tol, 0.0, 1.0, low_open=True)
         _check_range("solver.max_iters", self.max_iters, 1, 10**7)
+        _check_range("solver.max_n_ratio", self.max_n_ratio, 1.0, 1e6, low_open=True)
+        _check_range("solver.min_n_ratio", self.min_n_ratio, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

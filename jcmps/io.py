@@ -32,7 +32,8 @@ import h5py
 import numpy as np
 
 SOLVER_FIELDS = ("cg_iters", "residual", "initial_residual", "converged", "n_fluid", "mean_n_ratio", "max_speed",
-                 "momentum_x", "momentum_y", "kinetic_energy", "potential_energy")
+                 "momentum_x", "momentum_y", "kinetic_energy", "potential_energy", "p_max",
+                 "n_ratio_max", "n_ratio_min")
 SNAPSHOT_FIELDS = ("x", "y", "u", "v", "p", "kind", "phase")
 SNAPSHOT_META = ("n_left", "cell_capacity", "max_neighbors")
 

@@ -171,6 +171,13 @@ class Result:
     message: str = ""
     region_names: list[str] = dataclasses.field(default_factory=list)
     phase_names: list[str] = dataclasses.field(default_factory=list)
+    chunk_wall_s: list[float] = dataclasses.field(default_factory=list)  # wall time of each chunk (the first compiles)
+
+    @property
+    def compile_s(self) -> float:
+        """Estimated JIT compile time: the first chunk's wall time less the median of the others (0 if one)."""
+        w = self.chunk_wall_s
+        return max(0.0, w[0] - float(np.median(w[1:]))) if len(w) > 1 else 0.0
 
     def probe(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(time, pressure) of a pressure probe, or of a region probe's mean pressure."""
@@ -318,11 +325,15 @@ class Simulation:
             bar = tqdm(total=n_chunks * chunk, initial=c0 * chunk, unit="step", desc=cfg.scene, leave=False)
         records: list[StepRecord] = []
         status, message = "complete", ""
+        chunk_wall: list[float] = []
+        last_rec = None
         t0 = time.perf_counter()
         try:
             for c in range(c0, n_chunks):
+                tc = time.perf_counter()
                 new_state, rec = self._chunk(state, chunk)
-                bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt)
+                chunk_wall.append(time.perf_counter() - tc)
+                bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt, last_rec)
                 if bad is not None:
                     step_no, why = bad
                     status, message = "failed", f"step {int(state.step) + step_no + 1}: {why}"
@@ -332,6 +343,7 @@ class Simulation:
                         writer.append_records(good)
                     break
                 records.append(rec)
+                last_rec = jax.tree.map(lambda a: a[-1], rec)
                 state = new_state
                 if writer:
                     writer.append_records(rec)
@@ -354,7 +366,7 @@ class Simulation:
         self.state = state
         stacked = jax.tree.map(lambda *a: np.concatenate(a), *records) if records else None
         result = Result(cfg, stacked, state, names, self.dt, wall, Path(out) if out else None, status, message,
-                        region_names, phase_names)
+                        region_names, phase_names, chunk_wall)
         if status == "failed":
             raise SimulationError(message, result)
         return result
@@ -394,21 +406,51 @@ class Simulation:
             self.model = self.model.with_grid(g.with_capacity(cells, width))
 
 
-def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float) -> tuple[int, str] | None:
-    """The first step of a chunk that is non-finite, where a fluid particle moves more than l0 in one step
-    (speed above ``speed_limit`` = l0/Δt: a blow-up), or whose PPE failed (when the solver stops on failure)."""
+_QUANTITIES = ((1, "pressure"), (2, "position"), (4, "velocity"))
+
+
+def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
+                    before: StepRecord | None = None) -> tuple[int, str] | None:
+    """The first step of a chunk that shows a blow-up, and a message naming the quantity and the particle(s):
+
+    * a non-finite pressure, position or velocity (how many particles, the first of them, and the extremes of
+      the last good step, where the blow-up began: a NaN spreads to every particle through the solve);
+    * a fluid particle moving more than l0 in one step (speed above ``speed_limit`` = l0/Δt);
+    * a fluid particle's number density above ``solver.max_n_ratio`` n0 (particles piled up) or, off the free
+      surface, below ``solver.min_n_ratio`` n0 (a gas torn apart);
+    * a PPE that did not reach its tolerance (when the solver stops on failure).
+
+    ``before`` is the record of the step before the chunk (for the "last good step" of a blow-up at its first
+    step). Returns (index in the chunk, message) or None.
+    """
     bad_finite = ~np.asarray(rec.finite)
     bad_speed = np.asarray(rec.max_speed) > speed_limit
+    bad_dense = np.asarray(rec.n_ratio_max) > solver.max_n_ratio
+    bad_sparse = np.asarray(rec.n_ratio_min) < solver.min_n_ratio
     bad_ppe = ~np.asarray(rec.converged) if solver.stop_on_failure else np.zeros_like(bad_finite)
-    bad = bad_finite | bad_speed | bad_ppe
+    bad = bad_finite | bad_speed | bad_dense | bad_sparse | bad_ppe
     if not bad.any():
         return None
     k = int(np.argmax(bad))
     if bad_finite[k]:
-        return k, "non-finite pressure or positions (blow-up)"
+        what = [name for bit, name in _QUANTITIES if int(rec.nonfinite_quantity[k]) & bit] or ["pressure"]
+        msg = (f"non-finite {'/'.join(what)} at {int(rec.nonfinite_count[k])} particles (first: particle "
+               f"{int(rec.nonfinite_particle[k])}): blow-up")
+        last = jax.tree.map(lambda a: a[k - 1], rec) if k > 0 else before
+        if last is not None:
+            msg += (f"; the step before, fluid particle {int(last.fastest)} moved at {float(last.max_speed):.3g} m/s "
+                    f"and particle {int(last.n_max_particle)} had n = {float(last.n_ratio_max):.3g} n0")
+        return k, msg
     if bad_speed[k]:
         return k, (f"fluid particle {int(rec.fastest[k])} moves at {float(rec.max_speed[k]):.3g} m/s, more than l0 per "
                    f"step (limit {speed_limit:.3g} m/s): blow-up")
+    if bad_dense[k]:
+        return k, (f"fluid particle {int(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
+                   f"n0, above solver.max_n_ratio = {solver.max_n_ratio:g} (particles piled up): blow-up")
+    if bad_sparse[k]:
+        return k, (f"fluid particle {int(rec.n_min_particle[k])} has number density n = "
+                   f"{float(rec.n_ratio_min[k]):.3g} n0 off the free surface, below solver.min_n_ratio = "
+                   f"{solver.min_n_ratio:g}: blow-up")
     return k, (f"the PPE did not converge (relative residual {float(rec.residual[k]):.3g} after "
                f"{int(rec.cg_iters[k])} iterations, tolerance {solver.tol:g})")
 

@@ -106,6 +106,17 @@ class StepRecord(NamedTuple):
     list_overflow: jax.Array
     max_cell_count: jax.Array
     max_neighbors: jax.Array
+    # extremes and blow-up diagnostics: the largest pressure of a fluid or wall particle, the n_i/n0 range of fluid particles (max over all, min over those off the free surface
+    # with neighbours), the particles holding it, and the particles with a non-finite pressure, position or
+    # velocity (count, first index or -1, bits 1/2/4 = which of p/position/velocity are non-finite anywhere)
+    p_max: jax.Array
+    n_ratio_max: jax.Array
+    n_ratio_min: jax.Array
+    n_max_particle: jax.Array
+    n_min_particle: jax.Array
+    nonfinite_count: jax.Array
+    nonfinite_particle: jax.Array
+    nonfinite_quantity: jax.Array
 
 
 def _collide(vel, pairs: ops.Pairs, fluid, solid, distance, restitution):
@@ -151,7 +162,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     kappa0 = 1.0 / (rho0 * phys.cs[phase] ** 2)
     if sch.multiphase:
         gas = fluid & jnp.isin(phase, jnp.array(model.gas_phases, dtype=jnp.int32))
-        rho_fluid = mp.smoothed_density(pairs, rho0, fluid, model.re_n)
+        rho_fluid = mp.smoothed_density(pairs, rho0, fluid, model.re_n) if sch.fds else rho0
         rho_wall = mp.wall_density(pairs, rho0, fluid, model.re_n, rho0)
         rho = jnp.where(fluid, rho_fluid, rho_wall)
         # wall rows are rigid (κ = 0): a wall borrowing its gas neighbours' κ adds a spurious compliance ∝ l0
@@ -171,7 +182,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
         dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
         n_ref = None
-        if sch.multiphase and (sch.ecs or sch.density_relaxation):
+        if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
                                          phys.ecs_bounds, model.hs_scale)
             n_ref = jnp.where(gas, band, model.n0_ppe)
@@ -257,13 +268,31 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         kinetic_energy=0.5 * jnp.sum(mass * speed**2),
         potential_energy=-jnp.sum(mass * (phys.gravity @ pos_new)),
         fastest=jnp.argmax(jnp.where(fluid_new, speed, 0.0)).astype(jnp.int32),
-        finite=jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_new)),
+        finite=jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(pos_new)) & jnp.all(jnp.isfinite(vel_new)),
         cell_overflow=nl.cell_overflow,
         list_overflow=nl.list_overflow,
         max_cell_count=nl.max_cell_count,
         max_neighbors=nl.max_count,
+        p_max=jnp.max(jnp.where(member, p, -jnp.inf)),
+        **_blowup_diagnostics(n_small / model.n0_n, fluid, surface, p, pos_new, vel_new),
     )
     return new, rec
+
+
+def _blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.Array]:
+    """The StepRecord fields the host's blow-up check reads (see ``StepRecord``)."""
+    hi = jnp.where(fluid, n_ratio, -jnp.inf)
+    lo = jnp.where(fluid & ~surface & (n_ratio > 0), n_ratio, jnp.inf)
+    bad_p, bad_x = ~jnp.isfinite(p), ~jnp.all(jnp.isfinite(pos), axis=0)
+    bad_v = ~jnp.all(jnp.isfinite(vel), axis=0)
+    bad = bad_p | bad_x | bad_v
+    return dict(
+        n_ratio_max=jnp.max(hi), n_ratio_min=jnp.min(lo),
+        n_max_particle=jnp.argmax(hi).astype(jnp.int32), n_min_particle=jnp.argmin(lo).astype(jnp.int32),
+        nonfinite_count=jnp.sum(bad).astype(jnp.int32),
+        nonfinite_particle=jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32),
+        nonfinite_quantity=(jnp.any(bad_p) * 1 + jnp.any(bad_x) * 2 + jnp.any(bad_v) * 4).astype(jnp.int32),
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("model", "n_steps"))

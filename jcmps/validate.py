@@ -36,6 +36,11 @@ def _sim(scene: str, defaults: list[str], overrides: list[str] | None) -> Simula
     return Simulation(load_config(scene, defaults + list(overrides or [])))
 
 
+def _timing(res) -> dict[str, float]:
+    """Wall time of a run's time loop and the JIT compile time inside it (first chunk less a typical chunk)."""
+    return {"run_wall_s": round(res.wall_s, 3), "compile_s": round(res.compile_s, 3)}
+
+
 def hydrostatic(overrides=None, out_dir: Path | None = None, tolerance: float = 0.02) -> dict[str, Any]:
     sim = _sim("hydrostatic", ["run.t_end=1.0", "run.progress=false"], overrides)
     res = sim.run()
@@ -71,6 +76,7 @@ def hydrostatic(overrides=None, out_dir: Path | None = None, tolerance: float = 
         "steps": len(t),
         "cg_iters_mean": float(np.mean(res.records.cg_iters)),
         "n_particles": sim.n_particles,
+        **_timing(res),
     }
 
 
@@ -110,6 +116,8 @@ def dambreak_ko(overrides=None, out_dir: Path | None = None, tolerance: float = 
         "cg_iters_mean": float(np.mean(res.records.cg_iters)),
         "mean_n_ratio_max": float(np.max(res.records.mean_n_ratio)),
         "n_particles": sim.n_particles,
+        "t_end_T": float(T[-1]),
+        **_timing(res),
     }
 
 
@@ -176,6 +184,7 @@ def dambreak_lobovsky(overrides=None, out_dir: Path | None = None, tolerance: fl
         "steps": len(t_star),
         "cg_iters_mean": float(np.mean(res.records.cg_iters)),
         "n_particles": sim.n_particles,
+        **_timing(res),
     })
     return out
 
@@ -193,24 +202,31 @@ def oscillation_period(t, x) -> float:
 PISTON_RESOLUTIONS = (0.005, 0.0025, 0.00125)
 
 
+def piston_resolution(l0: float, overrides=None, t_end: float = 0.12) -> tuple[dict[str, Any], tuple]:
+    """One piston run at spacing ``l0``: its period error and timing, and the (time, gas pressure) history."""
+    sim = _sim("piston", [f"l0={l0}", "v0=0.005", f"run.t_end={t_end}", "run.progress=false"], overrides)
+    res = sim.run()
+    t, p = res.probe("gas")
+    T = oscillation_period(t, p)
+    T_ref = sim.setup.scales["period"]
+    _, area_gas = res.phase_area("gas")
+    row = {"l0": sim.setup.l0, "e0_over_l0": sim.config.params.gas_thickness / sim.setup.l0, "period_s": T,
+           "period_ref_s": T_ref, "rel_error": abs(T / T_ref - 1),
+           "gas_area_change": float(np.max(np.abs(area_gas / area_gas[0] - 1))),
+           "max_speed": float(np.max(res.records.max_speed)), "wall_s": round(res.wall_s, 2),
+           "steps": len(t), "n_particles": sim.n_particles, **_timing(res)}
+    return row, (t, p)
+
+
 def piston(overrides=None, out_dir: Path | None = None, tolerance: float = 0.03) -> dict[str, Any]:
     """Liquid piston on a gas layer: oscillation period of the gas pressure vs 2π/ω at three resolutions."""
     rows, curves = [], []
     n_particles = 0
     for l0 in PISTON_RESOLUTIONS:
-        sim = _sim("piston", [f"l0={l0}", "v0=0.005", "run.t_end=0.12", "run.progress=false"], overrides)
-        res = sim.run()
-        t, p = res.probe("gas")
-        T = oscillation_period(t, p)
-        T_ref = sim.setup.scales["period"]
-        _, area_gas = res.phase_area("gas")
-        rows.append({"l0": l0, "e0_over_l0": sim.config.params.gas_thickness / l0, "period_s": T,
-                     "period_ref_s": T_ref, "rel_error": abs(T / T_ref - 1),
-                     "gas_area_change": float(np.max(np.abs(area_gas / area_gas[0] - 1))),
-                     "max_speed": float(np.max(res.records.max_speed)), "wall_s": round(res.wall_s, 2),
-                     "n_particles": sim.n_particles})
-        curves.append((t / T_ref, p, f"l0 = {l0:g} m", "line"))
-        n_particles = sim.n_particles
+        row, (t, p) = piston_resolution(l0, overrides)
+        rows.append(row)
+        curves.append((t / row["period_ref_s"], p, f"l0 = {l0:g} m", "line"))
+        n_particles = row["n_particles"]
     errors = [r["rel_error"] for r in rows]
     if out_dir:
         plotting.comparison(curves, Path(out_dir) / "piston.png", "t / T_theory", "gas pressure [Pa]",
