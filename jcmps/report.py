@@ -319,6 +319,9 @@ def stability_cases(quick: bool) -> list[StabilityCase]:
     for v in (1, 3, 10, 30):
         out.append(StabilityCase("impact speed [m/s]", f"{v}", "piston", piston + (f"v0={v}", "run.courant=0.1"), n_p,
                                  cushion_bound))
+    for v in (1, 3, 10, 30):  # the same impacts with Δt resolving the gas acoustics (acoustic number 0.5)
+        out.append(StabilityCase("impact speed, dt = l0/(2 c_g) [m/s]", f"{v}", "piston",
+                                 piston + (f"v0={v}", f"run.dt={0.5 * 0.005 / 340}"), 2 * n_p, cushion_bound))
     t_ko = 0.4
     for cfl in ((0.05, 0.1, 0.2, 0.5, 1.0, 2.0) if quick else (0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 4.0)):
         dt = cfl * (KO_L / 20) / math.sqrt(2 * 9.81 * 2 * KO_L)
@@ -341,26 +344,28 @@ def stability_cases(quick: bool) -> list[StabilityCase]:
                                  _packed_bound(f), _packed(f)))
     out += [
         StabilityCase("liquid-gas tanks", "two_layer", "two_layer", (), 500 if quick else 1500, hydrostatic_bound),
-        StabilityCase("liquid-gas tanks", "dam_break_air l0=2cm", "dam_break_air", ("l0=0.02",),
+        StabilityCase("liquid-gas tanks", "dam_break_air l0=2cm, tank 1.62 m", "dam_break_air", ("l0=0.02", "tank_width=1.62"),
                       400 if quick else 1500, acoustic_bound),
     ]
     return out
 
 
 def _stability_row(case: StabilityCase) -> dict[str, Any]:
-    row: dict[str, Any] = {"group": case.group, "case": case.label, "scene": case.scene, "steps_target": case.steps,
+    chunk = min(100, case.steps)
+    target = math.ceil(case.steps / chunk) * chunk  # runs end on a chunk boundary
+    row: dict[str, Any] = {"group": case.group, "case": case.label, "scene": case.scene, "steps_target": target,
                            "overrides": " ".join(case.overrides)}
     t0 = time.perf_counter()
     res = None
     try:
         sim = Simulation(load_config(case.scene, ["run.progress=false", "run.output_interval=0",
-                                                  f"run.chunk_steps={min(100, case.steps)}", *case.overrides]))
+                                                  f"run.chunk_steps={chunk}", *case.overrides]))
         if case.prepare:
             case.prepare(sim)
         row["n_particles"], row["dt"] = sim.n_particles, sim.dt
         row["p_bound"], row["bound"] = case.bound(sim)
         try:
-            res = sim.run(t_end=case.steps * sim.dt * (1 - 1e-9))
+            res = sim.run(t_end=target * sim.dt * (1 - 1e-9))
             row.update(outcome="completed", cause="")
         except SimulationError as e:
             res = e.result
@@ -395,7 +400,7 @@ def stability(quick: bool = False, out: str | Path | None = None, cases: list[St
         row = _stability_row(case)
         rows.append(row)
         if log:
-            log(f"{case.group} {case.label}: {row['outcome']} after {row['steps']}/{case.steps} steps "
+            log(f"{case.group} {case.label}: {row['outcome']} after {row['steps']}/{row['steps_target']} steps "
                 f"({row['wall_s']} s) {row['cause'][:160]}")
     if out is not None:
         out = Path(out)
@@ -456,8 +461,11 @@ def _plot_work_precision(case: AccuracyCase, rows, peer_rows, path: Path) -> Non
         for p in ps:
             ax.annotate(p["label"].replace(code + " ", ""), (p["wall_s"], p["error"]), fontsize=6, xytext=(3, -8),
                         textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    if any(r["status"] == "ok" and r["error"] > 0 for r in rows) or peer_rows:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no run completed", transform=ax.transAxes, ha="center")
     ax.set_xlabel("wall time of the run [s] (jcmps: time loop without JIT compile)")
     ax.set_ylabel("error")
     ax.set_title(f"{case.name}: {case.metric}", fontsize=9)

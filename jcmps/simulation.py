@@ -434,7 +434,7 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
     k = int(np.argmax(bad))
     if bad_finite[k]:
         what = [name for bit, name in _QUANTITIES if int(rec.nonfinite_quantity[k]) & bit] or ["pressure"]
-        msg = (f"non-finite {'/'.join(what)} at {int(rec.nonfinite_count[k])} particles (first: particle "
+        msg = (f"non-finite {'/'.join(what)} at {int(rec.nonfinite_count[k])} particle(s) (first: particle "
                f"{int(rec.nonfinite_particle[k])}): blow-up")
         last = jax.tree.map(lambda a: a[k - 1], rec) if k > 0 else before
         if last is not None:

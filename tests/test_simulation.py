@@ -169,21 +169,75 @@ def test_state_layout_is_static():
 
 
 def test_blow_up_is_detected_named_and_output_stops_at_last_good_chunk(tmp_path):
-    """An enormous time step (past the refusal limit, forced) blows up; the run stops naming step and cause."""
+    """A time step 4x past the refusal limit (forced) blows up after a few steps; the run stops naming the step, the
+    particle and the quantity, and the file holds every good step and no later one."""
     out = tmp_path / "blow.h5"
     cfg = load_config("dam_break_ko", ["run.progress=false", "run.t_end=0.5", "run.chunk_steps=5",
-                                       "run.output_interval=0", "run.max_courant=10", "run.courant=6"])
+                                       "run.output_interval=0", "run.max_courant=10", "run.courant=2"])
     sim = Simulation(cfg)
-    with pytest.raises(jcmps.SimulationError, match=r"step \d+: .*(blow-up|did not converge)") as err:
+    with pytest.raises(jcmps.SimulationError,
+                       match=r"^step \d+: (fluid particle \d+ (moves at|has number density)|non-finite .* particle \d+|"
+                             r"the PPE did not converge \(relative residual)") as err:
         sim.run(out=out)
+    failed_step = int(str(err.value).split(":")[0].split()[1])
+    assert failed_step > 5, "the planted blow-up should come after the first chunk of 5 steps"
     good = err.value.result.records
+    assert len(good.time) == failed_step - 1  # every step before the failing one, none after
     with h5py.File(out, "r") as f:
         assert f.attrs["status"] == "failed"
-        assert "step" in f.attrs["message"]
+        assert f.attrs["message"] == str(err.value)
         p = f["probes/sensor1/pressure"][()]
-        assert len(p) == len(good.time)
+        assert len(p) == len(good.time) == len(f["solver/time"][()])
+        np.testing.assert_allclose(f["solver/time"][-1], (failed_step - 1) * sim.dt, rtol=1e-9)
         assert np.all(np.isfinite(p))
+        assert np.all(np.isfinite(f["solver/p_max"][()]))
         assert np.all(np.isfinite(f["snapshots/p"][()]))
+        # the last snapshot is the last good chunk's end, before the failing step
+        assert f["snapshots/step"][-1] < failed_step and f["snapshots/step"][-1] % 5 == 0
+
+
+def _planted(mutate, *over):
+    """A coarse tank at rest whose initial state ``mutate(state, i, j)`` spoils at fluid particles i, j."""
+    sim = _sim("hydrostatic", "l0=0.02", "run.chunk_steps=5", "run.t_end=0.05", *over)
+    fl = np.nonzero(np.asarray(sim.state.kind) == FLUID)[0]
+    i, j = int(fl[len(fl) // 2]), int(fl[len(fl) // 2 + 1])
+    sim.state = mutate(sim.state, i, j)
+    return sim, i, j
+
+
+def test_piled_up_particles_stop_the_run_naming_particle_and_density(tmp_path):
+    """Particle i placed (1, 1) mm from j (l0 = 2 cm): its number density is 5.2 n0 at once."""
+    sim, i, j = _planted(lambda s, i, j: s._replace(pos=s.pos.at[:, i].set(s.pos[:, j] + 0.001)))
+    out = tmp_path / "pile.h5"
+    with pytest.raises(jcmps.SimulationError,
+                       match=rf"^step 1: fluid particle ({i}|{j}) has number density n = [\d.]+ n0, above "
+                             r"solver.max_n_ratio = 2.5") as err:
+        sim.run(out=out)
+    # n_i = w(r_ij) + (j's lattice neighbourhood less i's vacated site), r_ij = 1 mm * sqrt(2) = 0.0707 l0,
+    # w(r) = re/r - 1 with re = 2.1 l0, n0 = 6.5397 (to rounding and the first step's motion)
+    n = float(str(err.value).split("n = ")[1].split()[0])
+    w = lambda r: 2.1 / r - 1  # noqa: E731
+    assert n == pytest.approx((w(0.05 * 2**0.5) + 6.5397 - w(1.0)) / 6.5397, rel=0.03)
+    assert len(err.value.result.records.time) == 0
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "failed" and len(f["solver/time"]) == 0
+        assert list(f["snapshots/step"][()]) == [0]  # only the initial state was written
+
+
+def test_non_finite_velocity_is_named_with_its_particle():
+    sim, i, _ = _planted(lambda s, i, j: s._replace(vel=s.vel.at[0, i].set(np.nan)))
+    with pytest.raises(jcmps.SimulationError, match=rf"^step 1: non-finite .*position.* \(first: particle {i}\)"):
+        sim.run()
+
+
+def test_number_density_limits_are_checked_options():
+    with pytest.raises(ConfigError, match=r"solver\.max_n_ratio"):
+        load_config("hydrostatic", ["solver.max_n_ratio=0.5"])
+    # a laxer limit lets the planted pile-up run on (the collision model and the PPE separate the pair)
+    sim, _, _ = _planted(lambda s, i, j: s._replace(pos=s.pos.at[:, i].set(s.pos[:, j] + 0.001)),
+                         "solver.max_n_ratio=100")
+    res = sim.run()
+    assert res.status == "complete" and res.records.n_ratio_max.max() > 2.5
 
 
 def test_cli_validate_json_and_scenes_listing():
