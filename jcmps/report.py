@@ -93,7 +93,8 @@ def _ko(l0, over):
 
 
 def _lobovsky(l0, over):
-    return validate.dambreak_lobovsky([f"l0={l0}", f"tank_width={LOBOVSKY_TANK}", *over])
+    # t* = 6 (the metric window's end) is t = 1.05 s at H = 0.3 m
+    return validate.dambreak_lobovsky([f"l0={l0}", f"tank_width={LOBOVSKY_TANK}", "run.t_end=1.06", *over])
 
 
 def _piston(t_end):

@@ -24,7 +24,7 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -333,7 +333,7 @@ class Simulation:
                 tc = time.perf_counter()
                 new_state, rec = self._chunk(state, chunk)
                 chunk_wall.append(time.perf_counter() - tc)
-                bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt, last_rec)
+                bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt, last_rec, self._phase_of)
                 if bad is not None:
                     step_no, why = bad
                     status, message = "failed", f"step {int(state.step) + step_no + 1}: {why}"
@@ -370,6 +370,11 @@ class Simulation:
         if status == "failed":
             raise SimulationError(message, result)
         return result
+
+    def _phase_of(self, i: int) -> str:
+        """The name of particle i's phase (for messages)."""
+        k = int(np.asarray(self.state.phase)[i])
+        return self.setup.phases[k].name if 0 <= k < len(self.setup.phases) else f"phase {k}"
 
     def _state_from(self, snap: dict[str, Any]) -> State:
         """The state stored in a snapshot (anchors come from the scene), with its neighbour capacities."""
@@ -410,7 +415,8 @@ _QUANTITIES = ((1, "pressure"), (2, "position"), (4, "velocity"))
 
 
 def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
-                    before: StepRecord | None = None) -> tuple[int, str] | None:
+                    before: StepRecord | None = None, phase_of: Callable[[int], str] | None = None
+                    ) -> tuple[int, str] | None:
     """The first step of a chunk that shows a blow-up, and a message naming the quantity and the particle(s):
 
     * a non-finite pressure, position or velocity (how many particles, the first of them, and the extremes of
@@ -421,8 +427,14 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
     * a PPE that did not reach its tolerance (when the solver stops on failure).
 
     ``before`` is the record of the step before the chunk (for the "last good step" of a blow-up at its first
-    step). Returns (index in the chunk, message) or None.
+    step); ``phase_of(i)`` names particle i's phase in the message. Returns (index in the chunk, message) or
+    None.
     """
+
+    def who(i) -> str:
+        i = int(i)
+        return f"particle {i} ({phase_of(i)})" if phase_of is not None and i >= 0 else f"particle {i}"
+
     bad_finite = ~np.asarray(rec.finite)
     bad_speed = np.asarray(rec.max_speed) > speed_limit
     bad_dense = np.asarray(rec.n_ratio_max) > solver.max_n_ratio
@@ -434,21 +446,21 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
     k = int(np.argmax(bad))
     if bad_finite[k]:
         what = [name for bit, name in _QUANTITIES if int(rec.nonfinite_quantity[k]) & bit] or ["pressure"]
-        msg = (f"non-finite {'/'.join(what)} at {int(rec.nonfinite_count[k])} particle(s) (first: particle "
-               f"{int(rec.nonfinite_particle[k])}): blow-up")
+        msg = (f"non-finite {'/'.join(what)} at {int(rec.nonfinite_count[k])} particle(s) (first: "
+               f"{who(rec.nonfinite_particle[k])}): blow-up")
         last = jax.tree.map(lambda a: a[k - 1], rec) if k > 0 else before
         if last is not None:
-            msg += (f"; the step before, fluid particle {int(last.fastest)} moved at {float(last.max_speed):.3g} m/s "
-                    f"and particle {int(last.n_max_particle)} had n = {float(last.n_ratio_max):.3g} n0")
+            msg += (f"; the step before, fluid {who(last.fastest)} moved at {float(last.max_speed):.3g} m/s "
+                    f"and {who(last.n_max_particle)} had n = {float(last.n_ratio_max):.3g} n0")
         return k, msg
     if bad_speed[k]:
-        return k, (f"fluid particle {int(rec.fastest[k])} moves at {float(rec.max_speed[k]):.3g} m/s, more than l0 per "
+        return k, (f"fluid {who(rec.fastest[k])} moves at {float(rec.max_speed[k]):.3g} m/s, more than l0 per "
                    f"step (limit {speed_limit:.3g} m/s): blow-up")
     if bad_dense[k]:
-        return k, (f"fluid particle {int(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
+        return k, (f"fluid {who(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
                    f"n0, above solver.max_n_ratio = {solver.max_n_ratio:g} (particles piled up): blow-up")
     if bad_sparse[k]:
-        return k, (f"fluid particle {int(rec.n_min_particle[k])} has number density n = "
+        return k, (f"fluid {who(rec.n_min_particle[k])} has number density n = "
                    f"{float(rec.n_ratio_min[k]):.3g} n0 off the free surface, below solver.min_n_ratio = "
                    f"{solver.min_n_ratio:g}: blow-up")
     return k, (f"the PPE did not converge (relative residual {float(rec.residual[k]):.3g} after "

@@ -176,7 +176,7 @@ def test_blow_up_is_detected_named_and_output_stops_at_last_good_chunk(tmp_path)
                                        "run.output_interval=0", "run.max_courant=10", "run.courant=2"])
     sim = Simulation(cfg)
     with pytest.raises(jcmps.SimulationError,
-                       match=r"^step \d+: (fluid particle \d+ (moves at|has number density)|non-finite .* particle \d+|"
+                       match=r"^step \d+: (fluid particle \d+ \(water\) (moves at|has number density)|non-finite .* particle \d+|"
                              r"the PPE did not converge \(relative residual)") as err:
         sim.run(out=out)
     failed_step = int(str(err.value).split(":")[0].split()[1])
@@ -210,7 +210,7 @@ def test_piled_up_particles_stop_the_run_naming_particle_and_density(tmp_path):
     sim, i, j = _planted(lambda s, i, j: s._replace(pos=s.pos.at[:, i].set(s.pos[:, j] + 0.001)))
     out = tmp_path / "pile.h5"
     with pytest.raises(jcmps.SimulationError,
-                       match=rf"^step 1: fluid particle ({i}|{j}) has number density n = [\d.]+ n0, above "
+                       match=rf"^step 1: fluid particle ({i}|{j}) \(water\) has number density n = [\d.]+ n0, above "
                              r"solver.max_n_ratio = 2.5") as err:
         sim.run(out=out)
     # n_i = w(r_ij) + (j's lattice neighbourhood less i's vacated site), r_ij = 1 mm * sqrt(2) = 0.0707 l0,
@@ -226,7 +226,7 @@ def test_piled_up_particles_stop_the_run_naming_particle_and_density(tmp_path):
 
 def test_non_finite_velocity_is_named_with_its_particle():
     sim, i, _ = _planted(lambda s, i, j: s._replace(vel=s.vel.at[0, i].set(np.nan)))
-    with pytest.raises(jcmps.SimulationError, match=rf"^step 1: non-finite .*position.* \(first: particle {i}\)"):
+    with pytest.raises(jcmps.SimulationError, match=rf"^step 1: non-finite .*position.* \(first: particle {i} \(water\)\)"):
         sim.run()
 
 
