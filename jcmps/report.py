@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import re
 import time
 import traceback
@@ -162,6 +163,7 @@ def accuracy(quick: bool = False, out: str | Path | None = None, cases: list[Acc
         out.mkdir(parents=True, exist_ok=True)
         peer_rows = peer_front_points(peers)
         meta = {"quick": quick, "total_wall_s": round(time.perf_counter() - t0, 1), "columns": ACCURACY_COLUMNS,
+                "load_average_1min_at_end": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
                 "variants": VARIANTS, "peers": peer_rows}
         _write_table(out / "accuracy", rows, ACCURACY_COLUMNS, meta)
         for case in cases:
@@ -406,7 +408,8 @@ def stability(quick: bool = False, out: str | Path | None = None, cases: list[St
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        meta = {"quick": quick, "total_wall_s": round(time.perf_counter() - t0, 1), "columns": STABILITY_COLUMNS}
+        meta = {"quick": quick, "total_wall_s": round(time.perf_counter() - t0, 1), "columns": STABILITY_COLUMNS,
+                "load_average_1min_at_end": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
         _write_table(out / "stability", rows, STABILITY_COLUMNS + ("overrides",), meta)
         _plot_stability(rows, out / "stability.png")
     return rows
