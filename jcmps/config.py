@@ -65,7 +65,8 @@ class Scheme:
         surface_beta: free surface where n_i < β n0 ...
         surface_asymmetry: ... and the neighbourhood is lopsided, |(1/n0) Σ_j w_ij r_ij / r| above this (a flat
             free surface gives 0.28 at re = 2.1 l0, an interior particle a few hundredths); or, whatever the
-            asymmetry, where n_i < surface_beta_low · n0 (isolated particles).
+            asymmetry, where n_i < surface_beta_low · n0 (isolated particles); for a gas particle that rule uses
+            surface_beta_gas instead (an expanded gas is not void, but a gas particle flung off the gas is).
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
         fds: with ``multiphase``, smooth the density at phase interfaces (FDS, ``jcmps.multiphase``); off, every
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
@@ -92,6 +93,7 @@ class Scheme:
     surface_beta: float = 0.97
     surface_asymmetry: float = 0.1
     surface_beta_low: float = 0.8
+    surface_beta_gas: float = 0.5
     multiphase: bool = False
     fds: bool = True
     gas_ecs: bool = True
@@ -108,6 +110,7 @@ class Scheme:
         _check_range("scheme.re_ppe", self.re_ppe, 1.0, 6.0, low_open=True)
         _check_range("scheme.surface_beta", self.surface_beta, 0.0, 1.0)
         _check_range("scheme.surface_asymmetry", self.surface_asymmetry, 0.0, 1.0)
+        _check_range("scheme.surface_beta_gas", self.surface_beta_gas, 0.0, 1.0)
         _check_range("scheme.surface_beta_low", self.surface_beta_low, 0.0, 1.0)
         _check_range("scheme.gc_det_min", self.gc_det_min, 0.0, 1.0)
         _check_range("scheme.collision_distance", self.collision_distance, 0.0, 1.0)

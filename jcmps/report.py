@@ -106,8 +106,12 @@ def _piston(t_end):
     return run
 
 
+def _wedge(l0, over):
+    return validate.wedge_run(20.0, l0, over)
+
+
 def accuracy_cases(quick: bool) -> list[AccuracyCase]:
-    """The work-precision cases (the wedge force joins when the wedge scene exists)."""
+    """The work-precision cases."""
     return [
         AccuracyCase("hydrostatic", "relative error of the mean bottom pressure vs rho g H",
                      _hydrostatic(0.5 if quick else 1.0), (0.02, 0.0125, 0.01), (0.02, 0.01, 0.005)),
@@ -121,6 +125,9 @@ def accuracy_cases(quick: bool) -> list[AccuracyCase]:
         AccuracyCase("piston", "relative error of the gas-spring period vs 2 pi / omega",
                      _piston(0.08 if quick else 0.12), (0.01, 0.00625, 0.005), (0.01, 0.005, 0.0025),
                      variants=MULTIPHASE_VARIANTS),
+        AccuracyCase("wedge_force", "relative error of C_pmax vs Zhao & Faltinsen, 20 deg wedge at constant V",
+                     _wedge, (0.015, 0.01, 0.0075), (0.01, 0.0075, 0.005), error_key="cp_rel_error",
+                     extra=("position", "force_slope")),
     ]
 
 

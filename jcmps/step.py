@@ -213,7 +213,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     # 4. free surface (against void: an expanded gas is not a free surface) and source
     n_small = ops.number_density(pairs, model.re_n, active)
     lopsided = ops.asymmetry(pairs, model.re_n, model.n0_n, active) > sch.surface_asymmetry
-    sparse = (n_small < sch.surface_beta_low * model.n0_n) & ~gas
+    sparse = n_small < jnp.where(gas, sch.surface_beta_gas, sch.surface_beta_low) * model.n0_n
     surface = member & (n_small < sch.surface_beta * model.n0_n) & (lopsided | sparse)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
     if sch.source == "hs":

@@ -394,7 +394,7 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     cp_raw = [float(np.max(res.probe(n)[1])) / q for n in res.probe_names]
     ref = ZHAO_FALTINSEN_CPMAX[deadrise]
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
-            "wall_s": round(res.wall_s, 2), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
+            "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
             "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp)), "cp_sensors": cp,
             "cp_sensors_raw": cp_raw, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),

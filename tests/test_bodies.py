@@ -119,7 +119,7 @@ def test_plate_momentum_balance_through_an_impact():
     """M ΔV = Σ (M g + F) Δt over an impact in void (the recorded force is the one that moved the plate)."""
     from jcmps.validate import _plate
 
-    sim, res, stop, peak, balance = _plate(False, 3.0, ["l0=0.01", "run.t_end=0.01"])
+    sim, res, stop, peak, balance = _plate(False, 3.0, ["l0=0.01", "gap=0.02", "run.t_end=0.01"])
     assert stop is None
     b = res.body("plate")
     assert np.max(b["fy"]) > 1000 and b["v"][-1] > -3.0  # it hit the water and slowed down
@@ -173,3 +173,13 @@ def test_a_floating_body_carries_its_weight_archimedes():
     weight = sim.setup.scales["mass"] * 9.81
     assert np.mean(b["fy"][late]) == pytest.approx(weight, rel=0.05)
     assert np.max(np.abs(b["y"])) < sim.setup.l0
+
+
+def test_wedge_entry_force_grows_like_the_similarity_solution():
+    """Constant-speed entry (l0 = 1 cm, 20°): the force rate dF/dt/(ρV³) lies within [½ von Kármán, 1.5 Wagner]
+    and the sensors see C_p within 30 % of Zhao & Faltinsen's C_pmax (the validation case reports the finer runs)."""
+    from jcmps.validate import wedge_run
+
+    r = wedge_run(20.0, 0.01)
+    assert 0.5 * r["von_karman"] <= r["force_slope"] <= 1.5 * r["wagner"]
+    assert r["cp_max"] == pytest.approx(r["cp_ref"], rel=0.3)

@@ -196,9 +196,11 @@ class LiquidImpactParams(LiquidGasParams):
     body_width: float = param(0.2, "liquid body width [m]")
     body_height: float = param(0.1, "liquid body height above its lowest point [m]")
     front_radius: float = param(0.4, "radius of curvature R of the lower front [m] (large: flat front)")
-    gap: float = param(0.012, "initial height of the lowest point of the front above the wall [m]")
+    gap: float = param(0.04, "initial height of the lowest point of the front above the wall [m] (the gas film needs"
+                              " many l0)")
     speed: float = param(5.0, "initial downward speed V of the body [m/s]")
     gas: bool = param(True, "fill the tank around the body with gas (false: the body falls in void)")
+    gas_above: float = param(0.05, "gas (or void) layer above the body's top [m]; a thin one is sucked into its wake")
     acoustic_courant: float = param(0.5, "c_l dt / l0: time steps per liquid acoustic crossing of l0")
     sensor_offsets: tuple[float, ...] = param((0.0, 0.025, 0.05), "wall sensors at these distances from the centre [m]")
     gravity: float = param(0.0, "gravitational acceleration [m/s^2]")
@@ -210,7 +212,7 @@ def body_front_height(x, p: LiquidImpactParams):
 
 
 def build_liquid_impact(p: LiquidImpactParams) -> SceneSetup:
-    for name in ("l0", "body_width", "body_height", "front_radius", "gap", "speed", "acoustic_courant"):
+    for name in ("l0", "body_width", "body_height", "front_radius", "gap", "speed", "acoustic_courant", "gas_above"):
         positive(name, getattr(p, name))
     if p.front_radius < p.body_width / 2:
         raise ConfigError(f"params.front_radius = {p.front_radius} must be at least body_width / 2 = "
@@ -219,7 +221,7 @@ def build_liquid_impact(p: LiquidImpactParams) -> SceneSetup:
         raise ConfigError(f"params.body_width = {p.body_width} must be below tank_width = {p.tank_width}")
     liquid, gas = _phases(p)
     centre = p.tank_width / 2
-    height = _snap(p.gap + p.body_height + 2 * p.l0, p.l0)
+    height = _snap(p.gap + p.body_height + p.gas_above, p.l0)
     lattice = geometry.block(0.0, 0.0, geometry.cells_along(p.tank_width, p.l0, "tank width"),
                              geometry.cells_along(height, p.l0, "tank height"), p.l0)
     dx = lattice[0] - centre
@@ -269,7 +271,7 @@ register(
 register(
     SceneSpec(
         "liquid_impact", LiquidImpactParams, build_liquid_impact,
-        RunOptions(t_end=0.005, courant=0.5, output_interval=0.0005, chunk_steps=50),
+        RunOptions(t_end=0.012, courant=0.5, output_interval=0.001, chunk_steps=50),
         "liquid body with a curved front hitting a wall through gas (gas=false: in void); peak vs rho_l c_l V",
         MULTIPHASE,
     )

@@ -150,7 +150,7 @@ class PlateParams:
     depth: float = param(0.15, "water depth [m]")
     plate_width: float = param(0.2, "plate width B [m]")
     plate_thickness: float = param(0.04, "plate thickness [m]")
-    gap: float = param(0.02, "initial air gap h0 between plate and water [m]")
+    gap: float = param(0.05, "initial air gap h0 between plate and water [m]")
     speed: float = param(3.0, "initial (impact) speed V0 of the plate [m/s]")
     mass: float = param(20.0, "plate mass per unit span M [kg/m]")
     air: bool = param(True, "fill the tank above the water with gas (false: void)")
@@ -160,7 +160,8 @@ class PlateParams:
     rho_gas: float = param(1.2, "gas density [kg/m^3]")
     nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
     cs_gas: float = param(340.0, "gas sound speed [m/s]")
-    air_height: float = param(0.08, "height of the gas layer above the water [m] (air = true)")
+    air_height: float = param(0.2, "height of the gas layer above the water [m] (air = true); leave gas above the "
+                                   "plate, or its wake sucks a thin layer in")
     acoustic_courant: float = param(0.5, "c_l dt / l0")
     gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
     sensors: tuple[float, ...] = param((0.5, 0.75), "sensors on the plate's lower face at these fractions of B")
