@@ -135,14 +135,14 @@ def test_cushion_bound_energy_balance():
     assert cushion_bound(mass, 2 * speed, gap, width, p_atm, 1.4, 0.0)[1] > p
 
 
-def test_a_floating_body_carries_its_weight_archimedes():
+def test_a_floating_body_carries_its_weight_archimedes(monkeypatch):
     """A free rectangle with M = ρ B d released at its Archimedes draft d: over 0.3 s its mean fluid force is Mg
     within 5 % and it stays within l0 of the draft."""
     from dataclasses import dataclass
 
     from jcmps.config import Phase, RunOptions
     from jcmps.scenes import geometry
-    from jcmps.scenes.base import SceneSetup, SceneSpec, param, register
+    from jcmps.scenes.base import REGISTRY, SceneSetup, SceneSpec, param
     from jcmps.scenes.slamming import place_bodies
 
     @dataclass(frozen=True)
@@ -165,7 +165,8 @@ def test_a_floating_body_carries_its_weight_archimedes():
                           probes=(), lower=lower, upper=upper, u_ref=math.sqrt(2 * 9.81 * depth), body=body,
                           normal=normal, bodies=(bodies.BodyMotion("box", mass, "free"),), scales={"mass": mass})
 
-    register(SceneSpec("_floating_box", FloatParams, build, RunOptions(t_end=0.3), "test only"))
+    monkeypatch.setitem(REGISTRY, "_floating_box", SceneSpec("_floating_box", FloatParams, build, RunOptions(t_end=0.3),
+                                                              "test only"))
     sim = Simulation(load_config("_floating_box", ["run.progress=false"]))
     res = sim.run()
     b = res.body("box")
