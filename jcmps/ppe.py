@@ -31,6 +31,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import lineax as lx
+from jax.ad_checkpoint import checkpoint_name
 
 from .config import SolverOptions
 
@@ -146,6 +147,7 @@ def _solve_with(opts: SolverOptions, mv, b, y0):
 
 
 UPDATE_SCALE = 1e6
+SOLUTION_NAME = "ppe_solution"
 
 
 def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
@@ -161,6 +163,8 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
         return _solve_with(opts, mv_, b, jnp.zeros_like(b))
 
     y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, has_aux=True)
+    # named so that a checkpointed rollout can keep the solution instead of re-solving when it recomputes a step
+    y = checkpoint_name(y, SOLUTION_NAME)
     bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs)))
     bmax = jnp.where(bmax > 0, bmax, 1.0)
     rel = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs - mv(y)))) / bmax

@@ -1,0 +1,91 @@
+"""Gradients through whole rollouts against central finite differences (float64, PPE tolerance 1e-12).
+
+Every check also compares the finite difference at h and h/4 (``fd_consistency``): a free-surface flag, gas ECS
+band membership or neighbour that flipped inside ±h would make them disagree, so agreement shows the check is
+made on one smooth branch.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcmps.differentiable import GradientError, Rollout, fd_check
+from jcmps.probes import Probe
+from jcmps.simulation import Simulation, load_config
+
+
+@pytest.fixture(scope="module")
+def piston():
+    sim = Simulation(load_config("piston", ["l0=0.005", "solver.tol=1e-12", "run.progress=false"]))
+    assert sim.config.scheme.ecs and sim.config.scheme.multiphase
+    ro = Rollout(sim, 60, ["cs_gas", "ecs_min", "ecs_max", "cs_liquid", "nu_liquid", "initial_speed"])
+    vals = ro.base_values()
+    # the bounds are (0, 0) by default; move off the edge so that ±h stays inside the admissible range. Gas
+    # particles cross the band edge as δ moves: at δ_min = 1e-3 one does within ±4e-6 (not within ±1e-6), hence
+    # the step 1e-6 for the bounds
+    vals.update(ecs_min=1e-3, ecs_max=1e-3)
+    return ro, vals
+
+
+def gas_loss(o):
+    """Mean square of the gas pressure at mid-height [in (100 Pa)²]."""
+    return jnp.mean(o.probes[:, 0] ** 2) / 1e4
+
+
+@pytest.mark.parametrize("param,step", [("cs_gas", None), ("ecs_min", 1e-6), ("ecs_max", 1e-6),
+                                        ("cs_liquid", None), ("nu_liquid", None), ("initial_speed", None)])
+def test_piston_gradients_match_finite_differences(piston, param, step):
+    ro, vals = piston
+    r = fd_check(ro, gas_loss, vals, param, abs_step=step)
+    assert r["fd_consistency"] < 1e-4, r  # no piecewise-constant decision flipped within ±h
+    assert r["rel_error"] <= 1e-4, r
+    # the derivative is not vacuously zero: perturbing the parameter by 1 % changes the loss measurably
+    assert abs(r["grad"]) * max(abs(r["value"]), 1e-3) * 0.01 > 1e-6 * abs(r["loss"]), r
+
+
+def test_ecs_band_is_active_in_the_piston_rollout(piston):
+    """The bounds matter only where gas particles leave the band: their derivative must be clearly non-zero."""
+    ro, vals = piston
+    _, g = ro.value_and_grad(gas_loss, vals)
+    loss = float(gas_loss(ro.forward(vals)))
+    # relative sensitivity d ln L / d delta, well above round-off
+    assert abs(g["ecs_max"]) / loss > 1e-3 and abs(g["ecs_min"]) / loss > 1e-5
+
+
+def test_checkpointing_does_not_change_the_gradient(piston):
+    ro, vals = piston
+    sub = {"cs_gas": vals["cs_gas"]}
+    ref = Rollout(ro.sim, 60, ["cs_gas"], checkpoint=0).value_and_grad(gas_loss, sub)
+    for ck in (7, 25):  # 60 = 8·7 + 4 and 2·25 + 10: remainders exercised
+        out = Rollout(ro.sim, 60, ["cs_gas"], checkpoint=ck).value_and_grad(gas_loss, sub)
+        assert out[0] == pytest.approx(ref[0], rel=1e-12)
+        assert out[1]["cs_gas"] == pytest.approx(ref[1]["cs_gas"], rel=1e-9)
+
+
+def test_non_finite_gradient_names_the_parameter(piston):
+    ro, vals = piston
+    sub = {"cs_gas": vals["cs_gas"]}
+    ro1 = Rollout(ro.sim, 5, ["cs_gas"])
+    with pytest.raises(GradientError, match="cs_gas"):
+        ro1.value_and_grad(lambda o: jnp.sqrt(0.0 * jnp.mean(o.probes[:, 0])), sub)  # d sqrt(0) = inf · 0
+
+
+def test_dam_break_gradient_wrt_liquid_sound_speed():
+    """A weakly compressible liquid (artificial Cs = 50 m/s: κ on the PPE diagonal), 50 steps of a dam break."""
+    sim = Simulation(load_config("dam_break", ["l0=0.02", "column_width=0.3", "tank_width=0.6", "tank_height=0.4",
+                                               "cs=50", "solver.tol=1e-12", "run.progress=false"]))
+    ro = Rollout(sim, 50, ["cs_liquid"], probes=(Probe("column_bottom", 0.15, 0.0, 0.04),))
+    vals = ro.base_values()
+    assert vals["cs_liquid"] == 50.0
+
+    def loss(o):
+        return jnp.mean((o.probes[:, -1] / 1e3) ** 2)
+
+    p = np.asarray(ro.forward(vals).probes[:, -1])
+    assert p.max() > 1e3  # the probe sees the column's pressure
+    r = fd_check(ro, loss, vals, "cs_liquid")
+    assert r["fd_consistency"] < 1e-4, r
+    assert r["rel_error"] <= 1e-4, r
+    assert r["grad"] != 0.0
