@@ -4,6 +4,7 @@
     jcmps run --resume FILE.h5
     jcmps scenes
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
+    jcmps fit SCENE --probe NAME --data FILE|lobovsky:SENSOR[:band] --free NAME=LO:HI [...] [--steps N] ...
 
 SCENE is a built-in scene name or a TOML file (default: ``dam_break``). User errors (unknown scene, unknown or
 mistyped key, non-physical value, too large a time step) print one line ``jcmps: error: ...`` and exit with
@@ -38,7 +39,102 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--out", default=None, help="folder for the comparison PNGs")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    f = sub.add_parser("fit", help="fit scene parameters to a measured probe history by gradient descent")
+    f.add_argument("scene", help="built-in scene name or TOML file")
+    f.add_argument("--probe", required=True, help="probe whose history is fitted")
+    f.add_argument("--data", required=True,
+                   help="measured history: a text file (t [s], p [Pa][, sigma [Pa]]) or lobovsky:SENSOR "
+                        "(single run, unweighted) or lobovsky:sensor2:band (median, weighted by the percentile band)")
+    f.add_argument("--free", action="append", default=[], required=True, metavar="NAME=LO:HI[:log|lin]",
+                   help="a fitted parameter and its range (cs_gas, cs_liquid, ecs_min, ecs_max, nu_liquid, ...)")
+    f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE", help="starting value")
+    f.add_argument("--steps", type=int, default=50, help="optimiser steps (default 50)")
+    f.add_argument("--lr", type=float, default=0.1, help="Adam step size on the unconstrained parameters")
+    f.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default run.t_end)")
+    f.add_argument("--window", default=None, metavar="T0:T1", help="fit only measured times in [T0, T1] s")
+    f.add_argument("--bins", type=int, default=0, help="average the measurement over this many time bins")
+    f.add_argument("--time-shift", default="0", metavar="TAU|fit[:LO:HI]",
+                   help="shift the simulation by TAU s, or fit the shift within [LO, HI] s (default ±0.05)")
+    f.add_argument("--checkpoint", type=int, default=-1, help="checkpoint chunk length (0 none, -1 sqrt(steps))")
+    f.add_argument("--out", default="fit.h5", help="HDF5 history of parameters and loss (default fit.h5)")
+    f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
+    f.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    f.add_argument("--no-progress", action="store_true")
     return ap
+
+
+def _measurement(spec: str):
+    from .calibrate import Measurement
+    from .config import ConfigError
+
+    if spec.startswith("lobovsky:"):
+        parts = spec.split(":")
+        sensor = parts[1] if len(parts) > 1 else "sensor2"
+        band = len(parts) > 2 and parts[2] == "band"
+        if len(parts) > 2 and parts[2] != "band":
+            raise ConfigError(f"--data {spec!r}: expected lobovsky:SENSOR or lobovsky:sensor2:band")
+        # the measured case's own scales (H = 0.3 m, water, g = 9.81 m/s²), whatever the scene
+        return Measurement.lobovsky(sensor, band=band)
+    return Measurement.from_file(spec)
+
+
+def _cmd_fit(args) -> int:
+    import math
+
+    from .calibrate import TIME_SHIFT, FreeParameter, fit
+    from .config import ConfigError
+    from .differentiable import Rollout
+    from .simulation import Simulation, load_config
+
+    cfg = load_config(args.scene, args.overrides)
+    sim = Simulation(cfg)
+    t_end = cfg.run.t_end if args.t_end is None else args.t_end
+    if not (t_end > 0):
+        raise ConfigError(f"--t-end must be positive, got {t_end}")
+    n_steps = max(1, math.ceil(t_end / sim.dt - 1e-9))
+    free = [FreeParameter.parse(s) for s in args.free]
+    if any(p.name == TIME_SHIFT for p in free):
+        raise ConfigError("fit the time shift with --time-shift fit[:LO:HI], not --free")
+    start = {}
+    for s in args.start:
+        if "=" not in s:
+            raise ConfigError(f"--start expects NAME=VALUE, got {s!r}")
+        k, v = s.split("=", 1)
+        try:
+            start[k.strip()] = float(v)
+        except ValueError:
+            raise ConfigError(f"--start {s!r}: not a number") from None
+    ts = args.time_shift
+    if ts.startswith("fit"):
+        parts = ts.split(":")
+        lo, hi = (float(parts[1]), float(parts[2])) if len(parts) == 3 else (-0.05, 0.05)
+        shift = FreeParameter(TIME_SHIFT, lo, hi, log=False)
+    else:
+        try:
+            shift = float(ts)
+        except ValueError:
+            raise ConfigError(f"--time-shift expects a number of seconds or fit[:LO:HI], got {ts!r}") from None
+    meas = _measurement(args.data)
+    if args.window:
+        try:
+            t0, t1 = (float(x) for x in args.window.split(":"))
+        except ValueError:
+            raise ConfigError(f"--window expects T0:T1, got {args.window!r}") from None
+        meas = meas.window(t0, t1)
+    if args.bins:
+        meas = meas.binned(args.bins)
+    ro = Rollout(sim, n_steps, [p.name for p in free], checkpoint=None if args.checkpoint < 0 else args.checkpoint)
+    print(f"jcmps: fit {cfg.scene}: {sim.n_fluid} fluid of {sim.n_particles} particles, {n_steps} steps of "
+          f"{sim.dt:.3g} s, probe {args.probe} vs {meas.name} ({len(meas.time)} samples), free: "
+          + ", ".join(f"{p.name} in ({p.lower:g}, {p.upper:g})" for p in free), file=sys.stderr)
+    res = fit(ro, args.probe, meas, free, start=start, steps=args.steps, learning_rate=args.lr, time_shift=shift,
+              progress=not args.no_progress)
+    out = Path(args.out)
+    res.save(out)
+    plot = Path(args.plot) if args.plot else out.with_suffix(".png")
+    res.plot(plot, title=f"{cfg.scene}: {args.probe} fitted to {meas.name}")
+    print(json.dumps({**res.summary(), "output": str(out), "plot": str(plot)}))
+    return 0
 
 
 def _cmd_run(args) -> int:
@@ -100,10 +196,12 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .config import ConfigError
     from .data import DataMissing
+    from .differentiable import GradientError
     from .simulation import SimulationError
 
     try:
-        return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate}[args.command](args)
+        return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate,
+                "fit": _cmd_fit}[args.command](args)
     except ConfigError as e:
         print(f"jcmps: error: {e}", file=sys.stderr)
         return 2
@@ -112,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except SimulationError as e:
         print(f"jcmps: run stopped: {e.args[0]}", file=sys.stderr)
+        return 3
+    except GradientError as e:
+        print(f"jcmps: fit stopped: {e}", file=sys.stderr)
         return 3
 
 

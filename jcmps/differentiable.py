@@ -261,25 +261,31 @@ class Rollout:
                 self._check(out.diagnostics)
                 return out
 
-    def value_and_grad(self, loss: Callable[[Outputs], jax.Array], values: dict[str, Any], key: Any = None,
-                       has_aux: bool = False):
+    def value_and_grad(self, loss: Callable[..., jax.Array], values: dict[str, Any], key: Any = None,
+                       has_aux: bool = False, extra: dict[str, Any] | None = None):
         """(loss, {name: d loss / d name}) at ``values``, compiled once per ``key`` (the identity of ``loss`` if
-        None). With ``has_aux``, ``loss`` returns (scalar, aux) and the result is ((scalar, aux), grads).
+        None). With ``has_aux``, ``loss`` returns (scalar, aux) and the result is ((scalar, aux), grads). With
+        ``extra`` (a dict of scalars the loss, not the rollout, depends on, e.g. a time shift), ``loss`` is called
+        as ``loss(outputs, extra)`` and the gradients include the extra names.
 
         Raises GradientError naming the parameter if a derivative is not finite.
         """
-        key = id(loss) if key is None else key
+        key = (id(loss) if key is None else key, extra is not None)
         while True:
             if key not in self._vg:
-                def f(v):
+                def f(v, e):
                     out = self(v)
-                    r = loss(out)
+                    r = loss(out) if e is None else loss(out, e)
                     val, aux = r if has_aux else (r, None)
                     return val, (aux, out.diagnostics)
 
-                self._vg[key] = jax.jit(jax.value_and_grad(f, has_aux=True))
+                self._vg[key] = jax.jit(jax.value_and_grad(f, argnums=(0, 1), has_aux=True))
             vals = {k: jnp.asarray(v, jnp.float64) for k, v in values.items()}
-            (val, (aux, diag)), grads = self._vg[key](vals)
+            ext = None if extra is None else {k: jnp.asarray(v, jnp.float64) for k, v in extra.items()}
+            (val, (aux, diag)), (grads, gext) = self._vg[key](vals, ext)
+            if gext:
+                grads = {**grads, **gext}
+                values = {**values, **extra}
             if self._grow(diag):
                 continue
             self._check(diag)

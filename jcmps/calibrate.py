@@ -1,0 +1,401 @@
+"""Gradient-based calibration of scene parameters to a measured pressure history.
+
+The fit minimises a loss between a simulated probe history p_sim(t) (from a differentiable ``Rollout``) and a
+measured one (t_k, p_k, optional uncertainty σ_k):
+
+    L(θ, τ) = (1/M) Σ_k [ (p_sim(t_k − τ) − p_k) / s_k ]²,   s_k = σ_k (weighted) or s = RMS_k p_k (unweighted),
+
+over the measured times t_k inside the fitted window and inside the simulated span. p_sim(t_k − τ) is the simulated
+history linearly resampled (``jnp.interp``) to the measured times, shifted by τ (``time_shift``: fixed, or fitted as
+a parameter; a positive τ delays the simulation). A measurement can be decimated first by averaging it over bins
+(``Measurement.binned``), so its noise and its sample count do not dominate.
+
+Parameters stay in their physical ranges by a reparameterisation: each free parameter θ ∈ (lo, hi) is
+θ = lo + (hi − lo) σ(u) (``log = False``) or ln θ = ln lo + (ln hi − ln lo) σ(u) (``log = True``, the default for
+positive quantities), with σ the logistic function; the optimiser (optax, Adam by default) works on the
+unconstrained u. The gradient dL/du = dL/dθ · dθ/du comes from ``Rollout.value_and_grad``.
+
+``fit`` prints progress, returns a ``FitResult`` (parameter, loss and gradient history, the initial and fitted
+histories) and can save it to HDF5 (``save``) and plot the fitted history against the measurement (``plot``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .config import ConfigError
+from .differentiable import Outputs, Rollout
+
+TIME_SHIFT = "time_shift"
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Measurement
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A measured history: times [s], values [Pa] and an optional standard uncertainty σ [Pa] per sample."""
+
+    time: np.ndarray
+    value: np.ndarray
+    sigma: np.ndarray | None = None
+    name: str = "measurement"
+
+    def __post_init__(self):
+        t, v = np.asarray(self.time, float), np.asarray(self.value, float)
+        if t.ndim != 1 or t.shape != v.shape or len(t) < 2:
+            raise ConfigError(f"{self.name}: time and value must be 1-D of the same length >= 2")
+        if not np.all(np.diff(t) > 0):
+            raise ConfigError(f"{self.name}: times must increase strictly")
+        if self.sigma is not None:
+            s = np.asarray(self.sigma, float)
+            if s.shape != t.shape or not np.all(s > 0):
+                raise ConfigError(f"{self.name}: sigma must be positive and as long as the times")
+
+    def window(self, t0: float | None = None, t1: float | None = None) -> Measurement:
+        """The samples with t0 ≤ t ≤ t1."""
+        t = np.asarray(self.time)
+        m = np.ones(len(t), bool)
+        if t0 is not None:
+            m &= t >= t0
+        if t1 is not None:
+            m &= t <= t1
+        if m.sum() < 2:
+            raise ConfigError(f"{self.name}: fewer than 2 samples in the window [{t0}, {t1}] s")
+        sig = None if self.sigma is None else np.asarray(self.sigma)[m]
+        return Measurement(t[m], np.asarray(self.value)[m], sig, self.name)
+
+    def binned(self, n_bins: int) -> Measurement:
+        """Averages over ``n_bins`` equal time bins (σ of a bin: the mean σ, an uncertainty band is not noise)."""
+        t, v = np.asarray(self.time), np.asarray(self.value)
+        if n_bins >= len(t):
+            return self
+        edges = np.linspace(t[0], t[-1], n_bins + 1)
+        k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, n_bins - 1)
+        cnt = np.bincount(k, minlength=n_bins)
+        ok = cnt > 0
+
+        def mean(a):
+            return (np.bincount(k, weights=a, minlength=n_bins)[ok] / cnt[ok])
+
+        sig = None if self.sigma is None else mean(np.asarray(self.sigma))
+        return Measurement(mean(t), mean(v), sig, self.name)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Measurement:
+        """A text table with columns t [s], p [Pa] and optionally σ [Pa] ('#' comments, commas or spaces)."""
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(f"measurement file {str(path)!r} does not exist")
+        rows = []
+        for line in path.read_text().splitlines():
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            try:
+                rows.append([float(x) for x in line.replace(",", " ").split()])
+            except ValueError:
+                continue
+        if not rows or len({len(r) for r in rows}) != 1 or len(rows[0]) not in (2, 3):
+            raise ConfigError(f"{path}: expected 2 or 3 numeric columns (t [s], p [Pa], optional sigma [Pa])")
+        a = np.array(rows)
+        return cls(a[:, 0], a[:, 1], a[:, 2] if a.shape[1] == 3 else None, path.stem)
+
+    @classmethod
+    def lobovsky(cls, sensor: str = "sensor2", H: float = 0.3, rho: float = 1000.0, g: float = 9.81,
+                 band: bool = True) -> Measurement:
+        """Lobovsky et al. (2014), H = 0.3 m, in SI (t = t*/√(g/H), p = p* ρ g H).
+
+        ``sensor2`` with ``band``: the median of the repeated runs, σ = (p97.5 − p2.5)/(2 · 1.96) from the measured
+        2.5–97.5 % band (Fig. 31); any sensor without ``band``: the single measured run (Fig. 18), unweighted.
+        """
+        from . import data
+
+        ts, ps = math.sqrt(H / g), rho * g * H
+        if band:
+            if sensor != "sensor2":
+                raise ConfigError("the Lobovsky percentile band exists for sensor2 only")
+            b = data.lobovsky_sensor2_band()
+            sig = np.maximum((b[:, 3] - b[:, 1]) / (2 * 1.96), 1e-3) * ps
+            return cls(b[:, 0] * ts, b[:, 2] * ps, sig, "lobovsky_sensor2_median")
+        a = data.lobovsky_pressure(sensor)
+        return cls(a[:, 0] * ts, a[:, 1] * ps, None, f"lobovsky_{sensor}")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Loss and reparameterisation
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0):
+    """L = mean_k [(p_sim(t_k − τ) − p_k)/s_k]² over the measured t_k inside the simulated span (see module doc)."""
+    t_m = jnp.asarray(meas.time)
+    p_m = jnp.asarray(meas.value)
+    tq = t_m - shift
+    inside = (tq >= t_sim[0]) & (tq <= t_sim[-1])
+    ps = jnp.interp(tq, t_sim, p_sim)
+    if meas.sigma is not None:
+        s = jnp.asarray(meas.sigma)
+    else:
+        s = jnp.sqrt(jnp.mean(p_m**2)) + 1e-300
+    r = jnp.where(inside, (ps - p_m) / s, 0.0)
+    return jnp.sum(r**2) / jnp.maximum(jnp.sum(inside), 1)
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """A fitted parameter kept in (lower, upper) by θ = lo + (hi − lo) σ(u), in ln θ if ``log``."""
+
+    name: str
+    lower: float
+    upper: float
+    log: bool = True
+
+    def __post_init__(self):
+        if not (self.lower < self.upper):
+            raise ConfigError(f"free parameter {self.name}: lower {self.lower} must be below upper {self.upper}")
+        if self.log and self.lower <= 0:
+            raise ConfigError(f"free parameter {self.name}: a log-scaled range needs lower > 0, got {self.lower}")
+
+    def _ends(self):
+        return (math.log(self.lower), math.log(self.upper)) if self.log else (self.lower, self.upper)
+
+    def physical(self, u):
+        a, b = self._ends()
+        x = a + (b - a) * jax.nn.sigmoid(u)
+        return jnp.exp(x) if self.log else x
+
+    def unconstrained(self, value: float) -> float:
+        if not (self.lower < value < self.upper):
+            raise ConfigError(f"{self.name} = {value:g} is outside its range ({self.lower:g}, {self.upper:g})")
+        a, b = self._ends()
+        s = ((math.log(value) if self.log else value) - a) / (b - a)
+        return math.log(s / (1 - s))
+
+    @classmethod
+    def parse(cls, spec: str) -> FreeParameter:
+        """``name=lo:hi`` (log-scaled if lo > 0) or ``name=lo:hi:lin``."""
+        try:
+            name, rng = spec.split("=", 1)
+            parts = rng.split(":")
+            lo, hi = float(parts[0]), float(parts[1])
+            mode = parts[2] if len(parts) > 2 else ("log" if lo > 0 else "lin")
+        except (ValueError, IndexError):
+            raise ConfigError(f"--free expects name=lower:upper[:log|lin], got {spec!r}") from None
+        if mode not in ("log", "lin"):
+            raise ConfigError(f"--free {spec!r}: scale must be log or lin")
+        return cls(name.strip(), lo, hi, mode == "log")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Fit
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class FitResult:
+    """History of a fit: per optimiser step (before the update) the parameters, loss and dL/dθ."""
+
+    names: list[str]
+    values: dict[str, list[float]]
+    loss: list[float]
+    grads: dict[str, list[float]]
+    measurement: Measurement
+    probe: str
+    t_sim: np.ndarray
+    p_initial: np.ndarray
+    p_final: np.ndarray
+    shift_initial: float
+    shift_final: float
+    wall_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def initial(self) -> dict[str, float]:
+        return {k: v[0] for k, v in self.values.items()}
+
+    @property
+    def best(self) -> dict[str, float]:
+        k = int(np.argmin(self.loss))
+        return {n: v[k] for n, v in self.values.items()}
+
+    @property
+    def final(self) -> dict[str, float]:
+        return {k: v[-1] for k, v in self.values.items()}
+
+    def summary(self) -> dict[str, Any]:
+        return {"probe": self.probe, "measurement": self.measurement.name, "iterations": len(self.loss) - 1,
+                "loss_initial": self.loss[0], "loss_final": self.loss[-1], "loss_best": float(np.min(self.loss)),
+                "initial": self.initial, "final": self.final, "wall_s": round(self.wall_s, 2), **self.meta}
+
+    def save(self, path: str | Path) -> Path:
+        """HDF5: ``history/{loss, <name>, grad_<name>}``, ``measurement/{time, value[, sigma]}``,
+        ``fit/{time, initial, final}`` (the simulated probe), root attributes ``probe``, ``measurement``, ``meta``."""
+        import json
+
+        import h5py
+
+        path = Path(path)
+        with h5py.File(path, "w") as f:
+            f.attrs["probe"] = self.probe
+            f.attrs["measurement"] = self.measurement.name
+            f.attrs["summary"] = json.dumps(self.summary())
+            h = f.create_group("history")
+            h["loss"] = np.asarray(self.loss)
+            for n in self.names:
+                h[n] = np.asarray(self.values[n])
+                h[f"grad_{n}"] = np.asarray(self.grads[n])
+            m = f.create_group("measurement")
+            m["time"], m["value"] = self.measurement.time, self.measurement.value
+            if self.measurement.sigma is not None:
+                m["sigma"] = self.measurement.sigma
+            g = f.create_group("fit")
+            g["time"], g["initial"], g["final"] = self.t_sim, self.p_initial, self.p_final
+            g.attrs["shift_initial"], g.attrs["shift_final"] = self.shift_initial, self.shift_final
+        return path
+
+    def plot(self, path: str | Path, title: str | None = None) -> Path:
+        """The measurement (with its ±σ band), the initial and the fitted simulated histories."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        path = Path(path)
+        m = self.measurement
+        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
+        ax.plot(m.time, m.value, color="k", lw=0.8, label=m.name)
+        if m.sigma is not None:
+            ax.fill_between(m.time, m.value - m.sigma, m.value + m.sigma, color="0.8", label="±σ")
+        ax.plot(self.t_sim + self.shift_initial, self.p_initial, "--", color="tab:blue", lw=1, label="initial")
+        ax.plot(self.t_sim + self.shift_final, self.p_final, color="tab:red", lw=1.2, label="fitted")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"{self.probe} pressure [Pa]")
+        ax.set_title(title or "fitted history vs measurement")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        ax2.semilogy(self.loss, "o-", ms=3)
+        ax2.set_xlabel("optimiser step")
+        ax2.set_ylabel("loss")
+        ax2.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return path
+
+
+def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeParameter],
+        start: dict[str, float] | None = None, steps: int = 50, optimizer: optax.GradientTransformation | None = None,
+        learning_rate: float = 0.1, time_shift: float | FreeParameter = 0.0, progress: bool = True,
+        rel_tol: float = 0.0, callback: Callable[[int, dict[str, float], float], None] | None = None) -> FitResult:
+    """Fit the free parameters of ``rollout`` so that its probe ``probe`` matches ``measurement``.
+
+    Args:
+        rollout: a ``Rollout`` whose parameters include every free parameter except ``time_shift``; parameters
+            of the rollout that are not free keep their configured values.
+        probe: name of a pressure probe (or region probe) of the rollout.
+        measurement: the measured history (already windowed / binned as wanted).
+        free: the fitted parameters and their ranges.
+        start: starting values (default: the configured values), inside the ranges.
+        steps: optimiser steps (the history holds steps + 1 evaluations).
+        optimizer: an optax transformation on the unconstrained u (default: Adam, its step size decaying from
+            ``learning_rate`` to 0 over ``steps`` on a cosine, so the iterates settle instead of oscillating).
+        time_shift: a fixed τ [s], or a ``FreeParameter`` named ``time_shift`` (``log = False``) to fit it.
+        rel_tol: stop early when every parameter changed by less than this (relative) in the last step.
+        callback: called with (step, values, loss) after each evaluation.
+    """
+    names = [p.name for p in free]
+    by_name = {p.name: p for p in free}
+    shift_free = isinstance(time_shift, FreeParameter)
+    if shift_free:
+        if time_shift.name != TIME_SHIFT:
+            raise ConfigError(f"a fitted time shift must be named {TIME_SHIFT!r}")
+        by_name[TIME_SHIFT] = time_shift
+        names.append(TIME_SHIFT)
+    for n in names:
+        if n != TIME_SHIFT and n not in rollout.params:
+            raise ConfigError(f"free parameter {n!r} is not a parameter of the rollout ({', '.join(rollout.params)})")
+    if probe in rollout.probe_names:
+        pick = ("probes", rollout.probe_names.index(probe))
+    elif probe in rollout.region_names:
+        pick = ("regions", rollout.region_names.index(probe))
+    else:
+        raise ConfigError(f"unknown probe {probe!r}; probes: {', '.join(rollout.probe_names + rollout.region_names)}")
+    base = rollout.base_values()
+    start = dict(start or {})
+    for n in names:
+        if n not in start:
+            start[n] = 0.0 if n == TIME_SHIFT else base[n]
+    fixed_shift = 0.0 if shift_free else float(time_shift)
+
+    def history(out: Outputs):
+        if pick[0] == "probes":
+            return out.probes[:, pick[1]]
+        return out.regions[:, pick[1], 0]
+
+    def loss(out: Outputs, extra):
+        shift = extra[TIME_SHIFT] if shift_free else fixed_shift
+        return history_loss(out.time, history(out), measurement, shift), (out.time, history(out))
+
+    def evaluate(theta: dict[str, float]):
+        phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
+        extra = {TIME_SHIFT: theta[TIME_SHIFT]} if shift_free else {}
+        (val, (t_sim, p_sim)), g = rollout.value_and_grad(loss, phys, has_aux=True, extra=extra)
+        return val, np.asarray(t_sim), np.asarray(p_sim), g
+
+    opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1)))
+    u = {n: jnp.asarray(by_name[n].unconstrained(float(start[n]))) for n in names}
+    state = opt.init(u)
+    dtheta_du = jax.jit(lambda u_: {n: jax.grad(lambda x, n=n: by_name[n].physical(x))(u_[n]) for n in names})
+    hist_v: dict[str, list[float]] = {n: [] for n in names}
+    hist_g: dict[str, list[float]] = {n: [] for n in names}
+    hist_l: list[float] = []
+    t0 = time.perf_counter()
+    p_first = t_first = None
+    for it in range(steps + 1):
+        theta = {n: float(by_name[n].physical(u[n])) for n in names}
+        val, t_sim, p_sim, g = evaluate(theta)
+        if p_first is None:
+            t_first, p_first = t_sim, p_sim
+        for n in names:
+            hist_v[n].append(theta[n])
+            hist_g[n].append(g[n])
+        hist_l.append(val)
+        if progress:
+            vals = "  ".join(f"{n} = {theta[n]:.6g}" for n in names)
+            print(f"fit {it:3d}/{steps}  loss = {val:.6g}  {vals}  ({time.perf_counter() - t0:.1f} s)",
+                  file=sys.stderr, flush=True)
+        if callback:
+            callback(it, theta, val)
+        if it == steps:
+            break
+        if it > 0 and rel_tol > 0 and all(
+                abs(hist_v[n][-1] - hist_v[n][-2]) <= rel_tol * max(abs(hist_v[n][-2]), 1e-300) for n in names):
+            break
+        du = dtheta_du(u)
+        grad_u = {n: jnp.asarray(g[n]) * du[n] for n in names}
+        updates, state = opt.update(grad_u, state, u)
+        u = optax.apply_updates(u, updates)
+    return FitResult(
+        names=names, values=hist_v, loss=hist_l, grads=hist_g, measurement=measurement, probe=probe,
+        t_sim=t_sim, p_initial=p_first, p_final=p_sim,
+        shift_initial=float(start.get(TIME_SHIFT, fixed_shift)) if shift_free else fixed_shift,
+        shift_final=hist_v[TIME_SHIFT][-1] if shift_free else fixed_shift,
+        wall_s=time.perf_counter() - t0,
+        meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint},
+    )
+
+
+__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "history_loss"]

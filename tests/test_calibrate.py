@@ -1,0 +1,94 @@
+"""Calibration: the loss and its reparameterisation, a synthetic twin fit, the ``jcmps fit`` command."""
+
+from __future__ import annotations
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcmps import cli
+from jcmps.calibrate import TIME_SHIFT, FreeParameter, Measurement, fit, history_loss
+from jcmps.config import ConfigError
+from jcmps.differentiable import Rollout
+from jcmps.simulation import Simulation, load_config
+
+
+def test_free_parameter_maps_the_real_line_into_its_range():
+    for p in (FreeParameter("cs_gas", 100.0, 1000.0), FreeParameter("ecs_max", 0.0, 0.1, log=False)):
+        for x in (p.lower * 1.001 + 1e-9, 0.5 * (p.lower + p.upper), p.upper * 0.999):
+            assert float(p.physical(p.unconstrained(x))) == pytest.approx(x, rel=1e-10)
+        assert p.lower < float(p.physical(-30.0)) < float(p.physical(30.0)) < p.upper
+    with pytest.raises(ConfigError, match="outside its range"):
+        FreeParameter("cs_gas", 100.0, 1000.0).unconstrained(50.0)
+    assert FreeParameter.parse("cs_gas=100:1000") == FreeParameter("cs_gas", 100.0, 1000.0, True)
+    assert FreeParameter.parse("ecs_max=0:0.1") == FreeParameter("ecs_max", 0.0, 0.1, False)
+    with pytest.raises(ConfigError):
+        FreeParameter.parse("cs_gas=100")
+
+
+def test_history_loss_resamples_shifts_and_weights():
+    t = np.linspace(0.0, 1.0, 401)
+    meas_t = np.linspace(0.1, 0.9, 97)
+    tau = 0.03
+    meas = Measurement(meas_t, np.sin(2 * np.pi * (meas_t - tau)), np.full(97, 0.5))
+    p_sim = jnp.sin(2 * jnp.pi * jnp.asarray(t))
+    # the right shift makes the resampled history match up to the linear-interpolation error
+    assert float(history_loss(jnp.asarray(t), p_sim, meas, tau)) < 1e-8
+    # unshifted: mean_k [(sin 2πt_k − sin 2π(t_k − τ))/σ]²
+    expect = np.mean(((np.sin(2 * np.pi * meas_t) - meas.value) / 0.5) ** 2)
+    assert float(history_loss(jnp.asarray(t), p_sim, meas, 0.0)) == pytest.approx(expect, rel=1e-3)
+    # its derivative in the shift is what a finite difference gives
+    f = lambda s: history_loss(jnp.asarray(t), p_sim, meas, s)  # noqa: E731
+    g = float(jax.grad(f)(0.01))
+    fd = (float(f(0.01 + 1e-6)) - float(f(0.01 - 1e-6))) / 2e-6
+    assert g == pytest.approx(fd, rel=1e-3)  # piecewise-linear resampling: FD to the interpolation error
+
+
+def test_lobovsky_band_measurement_is_in_si_units():
+    m = Measurement.lobovsky("sensor2", band=True)
+    assert m.sigma is not None and np.all(m.sigma > 0)
+    # the median's peak p* = 1.87 at t* = 2.60 (data README), in Pa and s at H = 0.3 m
+    k = int(np.argmax(m.value))
+    assert m.value[k] / (1000 * 9.81 * 0.3) == pytest.approx(1.87, abs=0.02)
+    assert m.time[k] * np.sqrt(9.81 / 0.3) == pytest.approx(2.60, abs=0.02)
+    b = m.window(0.3, 0.6).binned(50)
+    assert len(b.time) == 50 and b.time[0] >= 0.3 and b.time[-1] <= 0.6
+
+
+def test_synthetic_twin_recovers_the_gas_sound_speed():
+    """Data from the solver at Cs_g = 340 m/s; the fit starts 30 % off and must land within 2 % in 50 steps."""
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false"]))
+    ro = Rollout(sim, 60, ["cs_gas"])
+    truth = ro.forward({"cs_gas": 340.0})
+    meas = Measurement(np.asarray(truth.time), np.asarray(truth.probes[:, 0]), name="twin")
+    res = fit(ro, "gas_mid", meas, [FreeParameter("cs_gas", 100.0, 1000.0)], start={"cs_gas": 1.3 * 340.0},
+              steps=50, learning_rate=0.1, progress=False)
+    assert len(res.loss) == 51
+    assert res.final["cs_gas"] == pytest.approx(340.0, rel=0.02), res.values["cs_gas"]
+    assert res.loss[-1] < 1e-2 * res.loss[0]
+
+
+def test_fit_command_writes_history_and_plot(tmp_path):
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false"]))
+    out = Rollout(sim, 20, ["cs_gas"]).forward({"cs_gas": 300.0})
+    t, p = np.asarray(out.time), np.asarray(out.probes[:, 0])
+    data = tmp_path / "measured.csv"
+    np.savetxt(data, np.column_stack([t, p, np.full_like(t, 20.0)]), delimiter=",", header="t, p, sigma")
+    h5, png = tmp_path / "fit.h5", tmp_path / "fit.png"
+    args = ["fit", "piston", "--set", "l0=0.01", "--probe", "gas_mid", "--data", str(data), "--free",
+            "cs_gas=100:1000", "--steps", "2", "--t-end", str(20 * sim.dt), "--out", str(h5), "--plot", str(png),
+            "--time-shift", "fit:-0.001:0.001", "--no-progress"]
+    assert cli.main(args) == 0
+    with h5py.File(h5, "r") as f:
+        assert f["history/loss"].shape == (3,)
+        assert f["history/cs_gas"][0] == pytest.approx(340.0)
+        assert f[f"history/{TIME_SHIFT}"].shape == (3,)
+        assert np.all(np.isfinite(f["history/grad_cs_gas"][()]))
+        assert f["measurement/sigma"].shape == t.shape
+        assert f["fit/final"].shape == t.shape
+    assert png.stat().st_size > 1000
+    assert cli.main(args[:-1] + ["--free", "cs_gaz=1:2"]) == 2
+    assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(tmp_path / "none.csv"),
+                     "--free", "cs_gas=100:1000"]) == 2
