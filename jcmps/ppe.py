@@ -162,7 +162,10 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
     def adjoint(mv_, b):
         return _solve_with(opts, mv_, b, jnp.zeros_like(b))
 
-    y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, has_aux=True)
+    # Â is symmetric by construction (a_ij = a_ji, symmetric diagonal scaling): with CG the adjoint solve reuses
+    # the forward matvec (gathers) instead of its autodiff transpose (scatter-adds, several times slower on CPU)
+    y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, symmetric=opts.method == "cg",
+                                           has_aux=True)
     # named so that a checkpointed rollout can keep the solution instead of re-solving when it recomputes a step
     y = checkpoint_name(y, SOLUTION_NAME)
     bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs)))

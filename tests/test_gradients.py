@@ -56,12 +56,12 @@ def test_ecs_band_is_active_in_the_piston_rollout(piston):
 
 def test_checkpointing_does_not_change_the_gradient(piston):
     ro, vals = piston
-    sub = {"cs_gas": vals["cs_gas"]}
     assert ro.checkpoint == 8  # the default √60: 7 chunks of 8 and a remainder of 4
-    ref = Rollout(ro.sim, 60, ["cs_gas"], checkpoint=0).value_and_grad(gas_loss, sub)
+    ref_val, ref = Rollout(ro.sim, 60, ro.params, checkpoint=0).value_and_grad(gas_loss, vals)
     val, g = ro.value_and_grad(gas_loss, vals)
-    assert val == pytest.approx(ref[0], rel=1e-12)
-    assert g["cs_gas"] == pytest.approx(ref[1]["cs_gas"], rel=1e-9)
+    assert val == pytest.approx(ref_val, rel=1e-12)
+    for k in ro.params:
+        assert g[k] == pytest.approx(ref[k], rel=1e-9), k
 
 
 def test_non_finite_gradient_names_the_parameter(piston):
