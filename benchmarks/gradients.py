@@ -4,7 +4,9 @@ Each measurement runs in its own subprocess, so ``peak_rss_mb`` (the process's p
 ``resource.getrusage``) belongs to that rollout alone. Fields:
 
 * ``scene``, ``steps``, ``param``, ``checkpoint`` (chunk length L, 0 = none), ``n_particles``;
-* ``rel_error``: |autodiff − central FD| / |FD| of d loss/d param (FD step 1e-4 relative, PPE tol 1e-12);
+* ``rel_error``: |autodiff − central FD| / |FD| of d loss/d param (FD step ``--fd-step``, default 1e-4 relative;
+  PPE tol 1e-12); ``fd_consistency``: |FD(h) − FD(h/4)| / |FD(h)|, large when a free-surface flag, band membership or
+  neighbour flips inside ±h (then the FD, not the gradient, is what is off);
 * ``fwd_s``: the compiled forward rollout; ``value_and_grad_s``: the compiled value and gradient; ``ratio``;
 * ``compile_s``: compiling both; ``peak_rss_mb``.
 
@@ -24,7 +26,8 @@ import sys
 import time
 
 
-def measure(scene: str, l0: float, steps: int, param: str, checkpoint: int, overrides: list[str]) -> dict:
+def measure(scene: str, l0: float, steps: int, param: str, checkpoint: int, overrides: list[str],
+            fd_step: float = 1e-4) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -51,11 +54,11 @@ def measure(scene: str, l0: float, steps: int, param: str, checkpoint: int, over
     for _ in range(reps):
         ro.value_and_grad(loss, vals)
     vg = (time.perf_counter() - t0) / reps
-    fd = fd_check(ro, loss, vals, param)
+    fd = fd_check(ro, loss, vals, param, rel_step=fd_step)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"scene": scene, "l0": l0, "steps": steps, "param": param, "checkpoint": ro.checkpoint,
             "n_particles": sim.n_particles, "rel_error": fd["rel_error"], "fd_consistency": fd["fd_consistency"],
-            "grad": fd["grad"], "fwd_s": round(fwd, 4), "value_and_grad_s": round(vg, 4), "ratio": round(vg / fwd, 3),
+            "grad": fd["grad"], "fd_step": fd_step, "fwd_s": round(fwd, 4), "value_and_grad_s": round(vg, 4), "ratio": round(vg / fwd, 3),
             "compile_s": round(compile_s, 2), "peak_rss_mb": round(rss, 1)}
 
 
@@ -67,18 +70,19 @@ def main() -> int:
     ap.add_argument("--steps", type=int, nargs="+", default=[100, 1000])
     ap.add_argument("--checkpoint", type=int, nargs="+", default=[0, -1],
                     help="chunk lengths; 0 = no checkpointing, -1 = the default round(sqrt(steps))")
+    ap.add_argument("--fd-step", type=float, default=1e-4, help="relative finite-difference step")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         ck = args.checkpoint[0]
         print(json.dumps(measure(args.scene, args.l0, args.steps[0], args.param, None if ck < 0 else ck,
-                                 args.overrides)))
+                                 args.overrides, args.fd_step)))
         return 0
     for steps in args.steps:
         for ck in args.checkpoint:
             cmd = [sys.executable, __file__, "--one", "--scene", args.scene, "--l0", str(args.l0), "--param",
-                   args.param, "--steps", str(steps), "--checkpoint", str(ck)]
+                   args.param, "--steps", str(steps), "--checkpoint", str(ck), "--fd-step", str(args.fd_step)]
             for o in args.overrides:
                 cmd += ["--set", o]
             r = subprocess.run(cmd, capture_output=True, text=True)

@@ -5,7 +5,8 @@ measured one (t_k, p_k, optional uncertainty σ_k):
 
     L(θ, τ) = (1/M) Σ_k [ (p_sim(t_k − τ) − p_k) / s_k ]²,   s_k = σ_k (weighted) or s = RMS_k p_k (unweighted),
 
-over the measured times t_k inside the fitted window and inside the simulated span. p_sim(t_k − τ) is the simulated
+over the measured times t_k inside the fitted window and inside the simulated span (optionally with p_sim averaged
+over a few steps first, ``smooth``, as single-step MPS pressure spikes would otherwise dominate). p_sim(t_k − τ) is the simulated
 history linearly resampled (``jnp.interp``) to the measured times, shifted by τ (``time_shift``: fixed, or fitted as
 a parameter; a positive τ delays the simulation). A measurement can be decimated first by averaging it over bins
 (``Measurement.binned``), so its noise and its sample count do not dominate.
@@ -139,8 +140,18 @@ class Measurement:
 # ----------------------------------------------------------------------------------------------------------------
 
 
-def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0):
-    """L = mean_k [(p_sim(t_k − τ) − p_k)/s_k]² over the measured t_k inside the simulated span (see module doc)."""
+def moving_average(p, k: int):
+    """Centred moving average over k samples (k odd; the ends average over the samples that exist)."""
+    if k <= 1:
+        return p
+    ker = jnp.ones(k)
+    return jnp.convolve(p, ker, mode="same") / jnp.convolve(jnp.ones_like(p), ker, mode="same")
+
+
+def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0, smooth: int = 1):
+    """L = mean_k [(p̄_sim(t_k − τ) − p_k)/s_k]² over the measured t_k inside the simulated span (see module doc);
+    p̄_sim is the simulated history averaged over ``smooth`` steps (1: raw)."""
+    p_sim = moving_average(p_sim, smooth)
     t_m = jnp.asarray(meas.time)
     p_m = jnp.asarray(meas.value)
     tq = t_m - shift
@@ -206,7 +217,8 @@ class FreeParameter:
 
 @dataclass
 class FitResult:
-    """History of a fit: per optimiser step (before the update) the parameters, loss and dL/dθ."""
+    """History of a fit: per optimiser step (before the update) the parameters, loss and dL/dθ; the simulated
+    histories (initial, final) are the ones the loss compared (smoothed if the fit smoothed)."""
 
     names: list[str]
     values: dict[str, list[float]]
@@ -299,7 +311,8 @@ class FitResult:
 def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeParameter],
         start: dict[str, float] | None = None, steps: int = 50, optimizer: optax.GradientTransformation | None = None,
         learning_rate: float = 0.1, time_shift: float | FreeParameter = 0.0, progress: bool = True,
-        rel_tol: float = 0.0, callback: Callable[[int, dict[str, float], float], None] | None = None) -> FitResult:
+        rel_tol: float = 0.0, callback: Callable[[int, dict[str, float], float], None] | None = None,
+        smooth: int = 1) -> FitResult:
     """Fit the free parameters of ``rollout`` so that its probe ``probe`` matches ``measurement``.
 
     Args:
@@ -315,6 +328,8 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         time_shift: a fixed τ [s], or a ``FreeParameter`` named ``time_shift`` (``log = False``) to fit it.
         rel_tol: stop early when every parameter changed by less than this (relative) in the last step.
         callback: called with (step, values, loss) after each evaluation.
+        smooth: compare a centred moving average of the simulated history over this many steps (odd; 1: raw), e.g.
+            the averaging time of the measurement, so single-step pressure spikes do not dominate the loss.
     """
     names = [p.name for p in free]
     by_name = {p.name: p for p in free}
@@ -347,7 +362,8 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
 
     def loss(out: Outputs, extra):
         shift = extra[TIME_SHIFT] if shift_free else fixed_shift
-        return history_loss(out.time, history(out), measurement, shift), (out.time, history(out))
+        h = history(out)
+        return history_loss(out.time, h, measurement, shift, smooth), (out.time, moving_average(h, smooth))
 
     def evaluate(theta: dict[str, float]):
         phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
@@ -394,8 +410,9 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         shift_initial=float(start.get(TIME_SHIFT, fixed_shift)) if shift_free else fixed_shift,
         shift_final=hist_v[TIME_SHIFT][-1] if shift_free else fixed_shift,
         wall_s=time.perf_counter() - t0,
-        meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint},
+        meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint,
+              "smooth_steps": smooth},
     )
 
 
-__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "history_loss"]
+__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "history_loss", "moving_average"]

@@ -55,6 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--bins", type=int, default=0, help="average the measurement over this many time bins")
     f.add_argument("--time-shift", default="0", metavar="TAU|fit[:LO:HI]",
                    help="shift the simulation by TAU s, or fit the shift within [LO, HI] s (default ±0.05)")
+    f.add_argument("--smooth", type=int, default=1, help="moving average of the simulated history over this many steps")
     f.add_argument("--checkpoint", type=int, default=-1, help="checkpoint chunk length (0 none, -1 sqrt(steps))")
     f.add_argument("--out", default="fit.h5", help="HDF5 history of parameters and loss (default fit.h5)")
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
@@ -104,6 +105,8 @@ def _cmd_fit(args) -> int:
             start[k.strip()] = float(v)
         except ValueError:
             raise ConfigError(f"--start {s!r}: not a number") from None
+    if args.smooth < 1 or args.smooth % 2 == 0:
+        raise ConfigError(f"--smooth must be a positive odd number of steps, got {args.smooth}")
     ts = args.time_shift
     if ts.startswith("fit"):
         parts = ts.split(":")
@@ -128,7 +131,7 @@ def _cmd_fit(args) -> int:
           f"{sim.dt:.3g} s, probe {args.probe} vs {meas.name} ({len(meas.time)} samples), free: "
           + ", ".join(f"{p.name} in ({p.lower:g}, {p.upper:g})" for p in free), file=sys.stderr)
     res = fit(ro, args.probe, meas, free, start=start, steps=args.steps, learning_rate=args.lr, time_shift=shift,
-              progress=not args.no_progress)
+              progress=not args.no_progress, smooth=args.smooth)
     out = Path(args.out)
     res.save(out)
     plot = Path(args.plot) if args.plot else out.with_suffix(".png")
