@@ -7,7 +7,8 @@ Each measurement runs in its own subprocess, so ``peak_rss_mb`` (the process's p
 * ``rel_error``: |autodiff − central FD| / |FD| of d loss/d param (FD step ``--fd-step``, default 1e-4 relative;
   PPE tol 1e-12); ``fd_consistency``: |FD(h) − FD(h/4)| / |FD(h)|, large when a free-surface flag, band membership or
   neighbour flips inside ±h (then the FD, not the gradient, is what is off);
-* ``fwd_s``: the compiled forward rollout; ``value_and_grad_s``: the compiled value and gradient; ``ratio``;
+* ``fwd_s``: the compiled forward rollout; ``value_and_grad_s``: the compiled value and gradient (each the best of
+  3 interleaved repetitions); ``ratio``;
 * ``compile_s``: compiling both; ``peak_rss_mb``.
 
 The loss is the mean square of the scene's first probe (the piston's gas pressure), divided by 1e4 Pa².
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -27,7 +29,7 @@ import time
 
 
 def measure(scene: str, l0: float, steps: int, param: str, checkpoint: int, overrides: list[str],
-            fd_step: float = 1e-4) -> dict:
+            fd_step: float = 1e-4, reps: int = 3) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -45,15 +47,14 @@ def measure(scene: str, l0: float, steps: int, param: str, checkpoint: int, over
     ro.forward(vals)
     ro.value_and_grad(loss, vals)
     compile_s = time.perf_counter() - t0
-    reps = 2
-    t0 = time.perf_counter()
-    for _ in range(reps):
+    fwd = vg = math.inf
+    for _ in range(reps):  # interleaved, best of ``reps``: the machine is shared, the minimum is the least disturbed
+        t0 = time.perf_counter()
         jax.block_until_ready(ro.forward(vals).probes)
-    fwd = (time.perf_counter() - t0) / reps
-    t0 = time.perf_counter()
-    for _ in range(reps):
+        fwd = min(fwd, time.perf_counter() - t0)
+        t0 = time.perf_counter()
         ro.value_and_grad(loss, vals)
-    vg = (time.perf_counter() - t0) / reps
+        vg = min(vg, time.perf_counter() - t0)
     fd = fd_check(ro, loss, vals, param, rel_step=fd_step)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"scene": scene, "l0": l0, "steps": steps, "param": param, "checkpoint": ro.checkpoint,

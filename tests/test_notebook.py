@@ -6,10 +6,12 @@ import json
 from pathlib import Path
 
 import h5py
+import pytest
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "examples" / "calibrate.ipynb"
 
 
+@pytest.mark.slow  # about 1 minute: compiles three rollouts
 def test_calibration_notebook_runs(tmp_path, monkeypatch):
     nb = json.loads(NOTEBOOK.read_text())
     cells = ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
