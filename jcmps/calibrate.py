@@ -379,12 +379,12 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
     hist_g: dict[str, list[float]] = {n: [] for n in names}
     hist_l: list[float] = []
     t0 = time.perf_counter()
-    p_first = t_first = None
+    p_first = None
     for it in range(steps + 1):
         theta = {n: float(by_name[n].physical(u[n])) for n in names}
         val, t_sim, p_sim, g = evaluate(theta)
         if p_first is None:
-            t_first, p_first = t_sim, p_sim
+            p_first = p_sim
         for n in names:
             hist_v[n].append(theta[n])
             hist_g[n].append(g[n])
