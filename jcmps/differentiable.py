@@ -2,7 +2,7 @@
 
 A ``Rollout`` turns a configured ``Simulation`` into a pure function
 
-    values (dict name → scalar) ↦ Outputs(time, probes, regions, front, final state)
+    values (dict name → scalar) ↦ Outputs(time, probes, regions, front, final state, body forces)
 
 built on ``jcmps.step.step``, so ``jax.grad`` of any scalar function of the outputs flows through the whole run:
 
@@ -54,8 +54,9 @@ class GradientError(RuntimeError):
 
 
 class Outputs(NamedTuple):
-    """What a rollout returns: per-step time (n,), probe pressures (n, n_probes), region values (n, n_regions, 2)
-    (mean pressure, area), surge front (n,), the final state, and non-differentiable diagnostics."""
+    """What a rollout returns: per-step time (n,), probe pressures (n, n_probes), region values (n, n_regions, 3)
+    (mean pressure, area, count), surge front (n,), the final state, non-differentiable diagnostics, and the fluid
+    force on each rigid body (n, n_bodies, 2)."""
 
     time: jax.Array
     probes: jax.Array
@@ -63,6 +64,7 @@ class Outputs(NamedTuple):
     front: jax.Array
     final: State
     diagnostics: dict[str, jax.Array]
+    body_force: jax.Array | None = None
 
 
 @dataclass(frozen=True)
@@ -129,7 +131,7 @@ class Rollout:
         self.save_solves = bool(save_solves)
         m = sim.model
         self.model = Model(m.scheme, m.solver, m.grid, m.l0, m.probes + tuple(probes), m.regions + tuple(regions),
-                           m.n_phases, m.gas_phases)
+                           m.n_phases, m.gas_phases, m.bodies)
         self.probe_names = [p.name for p in self.model.probes]
         self.region_names = [r.name for r in self.model.regions]
         fluid = np.asarray(sim.state.kind) == FLUID
@@ -207,7 +209,7 @@ class Rollout:
                     "cell_overflow": sg(rec.cell_overflow), "list_overflow": sg(rec.list_overflow),
                     "max_cell_count": sg(rec.max_cell_count), "max_neighbors": sg(rec.max_neighbors),
                     "cg_iters": sg(rec.cg_iters), "residual": sg(rec.residual)}
-            return s, (rec.time, rec.probes, rec.regions, rec.front, diag)
+            return s, (rec.time, rec.probes, rec.regions, rec.front, rec.body_force, diag)
 
         def chunk(s, phys_, length):
             return jax.lax.scan(lambda c, x: one(phys_, c, x), s, None, length=length)
@@ -224,8 +226,9 @@ class Rollout:
             if rest:
                 final, ys2 = ck(final, phys, rest)
                 ys = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), ys, ys2)
-        t, probes, regions, front, diag = ys
-        return Outputs(time=t, probes=probes, regions=regions, front=front, final=final, diagnostics=diag)
+        t, probes, regions, front, body_force, diag = ys
+        return Outputs(time=t, probes=probes, regions=regions, front=front, final=final, diagnostics=diag,
+                       body_force=body_force)
 
     # ------------------------------------------------------------------------------------------------------------
     def _grow(self, diag) -> bool:

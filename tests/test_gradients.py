@@ -87,3 +87,22 @@ def test_dam_break_gradient_wrt_liquid_sound_speed():
     assert r["fd_consistency"] < 1e-4, r
     assert r["rel_error"] <= 1e-4, r
     assert r["grad"] != 0.0
+
+
+def test_wedge_force_gradient_wrt_liquid_sound_speed():
+    """A body force history is differentiable too: the mean vertical force on a wedge entering a weakly
+    compressible liquid (Cs = 50 m/s), 40 steps, against central finite differences."""
+    sim = Simulation(load_config("wedge_entry", ["l0=0.015", "cs=50", "gravity=0", "solver.tol=1e-12",
+                                                 "run.progress=false"]))
+    ro = Rollout(sim, 40, ["cs_liquid", "rho_liquid"])
+    vals = ro.base_values()
+
+    def loss(o):
+        return jnp.mean(o.body_force[:, 0, 1]) / 100.0
+
+    assert float(loss(ro.forward(vals))) > 0  # the water pushes back on the wedge
+    for param in ("cs_liquid", "rho_liquid"):
+        r = fd_check(ro, loss, vals, param)
+        assert r["fd_consistency"] < 1e-4, r
+        assert r["rel_error"] <= 1e-4, r
+        assert r["grad"] != 0.0, r
