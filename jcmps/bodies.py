@@ -1,8 +1,8 @@
 """Rigid bodies: plates, wedges and any convex polygon, made of wall and dummy particles that move as one.
 
 A body is the boundary of a convex polygon sampled at its vertices and at spacing ≈ l0 along its edges (its WALL
-layer, which carries pressure and an outward normal times its length element, n_i ΔS_i) and the same polygon offset inwards by k l0, k = 1 ..
-DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. Bodies translate (no rotation: symmetric
+layer, which carries pressure and an outward normal times its length element, n_i ΔS_i) and the same polygon
+offset inwards by k l0, k = 1 .. DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. Bodies translate (no rotation: symmetric
 plates and wedges falling vertically), per unit span in 2D.
 
 Motion ([recon], METHOD.md section 4), within the same time step as the fluid:

@@ -114,9 +114,10 @@ class StepRecord(NamedTuple):
     body_pos: jax.Array  # (n_bodies, 2) displacement from the start [m]
     body_vel: jax.Array  # (n_bodies, 2) [m/s]
     body_peak: jax.Array  # (n_bodies,) largest pressure on the body's wall particles [Pa]
-    # extremes and blow-up diagnostics: the largest pressure of a fluid or wall particle, the n_i/n0 range of
-    # fluid particles (max over all, min over those off the free surface with neighbours), the particles holding it, and the particles with a non-finite pressure, position or
-    # velocity (count, first index or -1, bits 1/2/4 = which of p/position/velocity are non-finite anywhere)
+    # extremes and blow-up diagnostics: the largest pressure of a fluid or wall particle; the n_i/n0 range of
+    # fluid particles (max over all, min over those off the free surface with neighbours) and the particles holding
+    # it; the particles with a non-finite pressure, position or velocity (count, first index or -1, bits 1/2/4 =
+    # which of p/position/velocity are non-finite anywhere)
     p_max: jax.Array
     n_ratio_max: jax.Array
     n_ratio_min: jax.Array
