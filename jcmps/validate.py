@@ -390,16 +390,18 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     contact_speed = 0.5 * math.pi * prm.speed / math.tan(math.radians(deadrise))
     window = 2 * l0 / contact_speed
     q = sc["dynamic_pressure"]
-    cp = [float(np.max(moving_average(*res.probe(n), window))) / q for n in res.probe_names]
-    cp_raw = [float(np.max(res.probe(n)[1])) / q for n in res.probe_names]
+    # the run ends on a whole chunk, a little past t_end: the peaks are taken up to t_end (before the chines)
+    until = t <= t_end
+    cp = [float(np.max(moving_average(*res.probe(n), window)[until])) / q for n in res.probe_names]
+    cp_raw = [float(np.max(res.probe(n)[1][until])) / q for n in res.probe_names]
     ref = ZHAO_FALTINSEN_CPMAX[deadrise]
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
             "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp)), "cp_sensors": cp,
             "cp_sensors_raw": cp_raw, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),
-            "curve": (t / sc["t_chine"], moving_average(t, force, window) / (k_w * prm.rho * prm.speed**3
-                                                                           * np.maximum(t, 1e-12)))}
+            "curve": (t[until] / sc["t_chine"],
+                      moving_average(t, force, window)[until] / (k_w * prm.rho * prm.speed**3 * sc["t_chine"]))}
 
 
 def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float = 0.15) -> dict[str, Any]:
@@ -410,10 +412,10 @@ def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float =
     between = all(0.0 <= r["position"] <= 1.0 for r in finest)
     if out_dir:
         curves = [(*r["curve"], f"beta {r['deadrise']:g} deg, l0 = {r['l0']:g} m", "line") for r in rows]
-        curves.append(([0.0, 0.8], [4 / math.pi**2] * 2, "von Karman (4/pi^2 of Wagner)", "line"))
-        curves.append(([0.0, 0.8], [1.0, 1.0], "Wagner", "line"))
+        curves.append(([0.0, 0.8], [0.0, 0.8 * 4 / math.pi**2], "von Karman", "line"))
+        curves.append(([0.0, 0.8], [0.0, 0.8], "Wagner", "line"))
         plotting.comparison(curves, Path(out_dir) / "wedge_force.png", "t / t_chine (Wagner)",
-                            "F / F_Wagner (moving average over 2 l0 of contact travel)",
+                            "F / F_Wagner(t_chine), averaged over 2 l0",
                             "Wedge entry at constant speed: vertical force per unit span")
     for r in rows:
         r.pop("curve", None)
