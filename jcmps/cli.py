@@ -228,10 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate,
                 "report": _cmd_report, "fit": _cmd_fit}[args.command](args)
-    except ConfigError as e:
-        print(f"jcmps: error: {e}", file=sys.stderr)
-        return 2
-    except DataMissing as e:
+    except (ConfigError, DataMissing) as e:
         print(f"jcmps: error: {e}", file=sys.stderr)
         return 2
     except SimulationError as e:

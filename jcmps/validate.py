@@ -287,15 +287,20 @@ def gas_column(overrides=None, out_dir: Path | None = None, tolerance: float = 0
     }
 
 
-def _impact_run(gas: bool, overrides) -> tuple[Simulation, Any, str | None]:
-    """One liquid_impact run; a numerical stop is kept as its message and the records up to the last good step."""
-    sim = _sim("liquid_impact", [f"gas={str(gas).lower()}", "run.progress=false"], overrides)
+def _run_to_stop(sim: Simulation) -> tuple[Any, str | None]:
+    """(result, None) of a completed run, or (the records up to the last good step, the stop message)."""
     try:
-        return sim, sim.run(), None
+        return sim.run(), None
     except SimulationError as err:
         if err.result is None:
             raise
-        return sim, err.result, str(err)
+        return err.result, str(err)
+
+
+def _impact_run(gas: bool, overrides) -> tuple[Simulation, Any, str | None]:
+    """One liquid_impact run; a numerical stop is kept as its message and the records up to the last good step."""
+    sim = _sim("liquid_impact", [f"gas={str(gas).lower()}", "run.progress=false"], overrides)
+    return (sim, *_run_to_stop(sim))
 
 
 def _area_change(res, names) -> dict[str, float]:
@@ -453,12 +458,7 @@ def cushion_bound(mass: float, speed: float, gap: float, width: float, p_atm: fl
 
 def _plate(air: bool, speed: float, overrides):
     sim = _sim("plate_drop", [f"air={str(air).lower()}", f"speed={speed}", "run.progress=false"], overrides)
-    try:
-        res, stop = sim.run(), None
-    except SimulationError as err:
-        if err.result is None:
-            raise
-        res, stop = err.result, str(err)
+    res, stop = _run_to_stop(sim)
     peak = float(np.max(res.records.probes)) if len(res.records.time) else float("nan")
     body = res.body("plate")
     prm = sim.config.params

@@ -34,6 +34,11 @@ def cells_along(length: float, l0: float, name: str) -> int:
     return int(round(n))
 
 
+def snap(length: float, l0: float) -> float:
+    """Round a length up to a whole multiple of l0."""
+    return math.ceil(length / l0 - 1e-9) * l0
+
+
 def block(x0: float, y0: float, nx: int, ny: int, l0: float) -> np.ndarray:
     """(2, nx·ny) lattice points (x0 + (i + ½) l0, y0 + (j + ½) l0)."""
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")

@@ -103,7 +103,7 @@ def build_piston(p: PistonParams) -> SceneSetup:
     tank_height = height + 0.5 * p.liquid_height
     gas = _layer(0.0, 0.0, p.width, p.gas_thickness, p.l0, 1)
     liquid = _layer(0.0, p.gas_thickness, p.width, p.liquid_height, p.l0, 0)
-    pos, kind, phase = _assemble(geometry.tank(p.width, _snap(tank_height, p.l0), p.l0), (gas, liquid))
+    pos, kind, phase = _assemble(geometry.tank(p.width, geometry.snap(tank_height, p.l0), p.l0), (gas, liquid))
     vel = np.zeros_like(pos)
     vel[1, (kind == FLUID) & (phase == 0)] = -p.v0
     omega = piston_omega(p)
@@ -119,11 +119,6 @@ def build_piston(p: PistonParams) -> SceneSetup:
         ecs_bounds=_ecs_bounds(p),
         scales={"omega": omega, "period": period, "jump": p.rho_gas * p.cs_gas * p.v0},
     )
-
-
-def _snap(length: float, l0: float) -> float:
-    """Round a length up to a whole multiple of l0."""
-    return math.ceil(length / l0 - 1e-9) * l0
 
 
 @dataclass(frozen=True)
@@ -221,7 +216,7 @@ def build_liquid_impact(p: LiquidImpactParams) -> SceneSetup:
         raise ConfigError(f"params.body_width = {p.body_width} must be below tank_width = {p.tank_width}")
     liquid, gas = _phases(p)
     centre = p.tank_width / 2
-    height = _snap(p.gap + p.body_height + p.gas_above, p.l0)
+    height = geometry.snap(p.gap + p.body_height + p.gas_above, p.l0)
     lattice = geometry.block(0.0, 0.0, geometry.cells_along(p.tank_width, p.l0, "tank width"),
                              geometry.cells_along(height, p.l0, "tank height"), p.l0)
     dx = lattice[0] - centre

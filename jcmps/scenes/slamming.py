@@ -28,7 +28,7 @@ from ..particles import FLUID
 from ..probes import Probe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
-from .multiphase import MULTIPHASE
+from .multiphase import MULTIPHASE, LiquidGasParams, _assemble, _ecs_bounds, _layer, _phases
 
 FLUID_CLEARANCE = 0.75  # fluid closer than this many l0 to a body's surface is removed when the body is placed
 
@@ -118,7 +118,7 @@ def build_wedge(p: WedgeParams) -> SceneSetup:
     water = Phase("water", p.rho, p.nu, p.cs)
     water.validate("params")
     wall_height = geometry.cells_along(p.depth, p.l0, "depth") * p.l0 + 2 * p.half_width
-    walls = geometry.tank(p.tank_width, _snap(wall_height, p.l0), p.l0)
+    walls = geometry.tank(p.tank_width, geometry.snap(wall_height, p.l0), p.l0)
     fluid = geometry.fluid_block(0.0, 0.0, p.tank_width, p.depth, p.l0)
     pos, kind = geometry.assemble([walls, fluid])
     phase = np.zeros(len(kind), np.int32)
@@ -128,7 +128,7 @@ def build_wedge(p: WedgeParams) -> SceneSetup:
     motion = _motion("wedge", p.motion, p.mass, -p.speed)
     pos, kind, phase, vel, body, normal = place_bodies(pos, kind, phase, vel, p.l0, [(vertices, motion)])
     probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "wedge_")
-    lower, upper = geometry.domain(p.tank_width, _snap(wall_height, p.l0), p.l0, headroom=p.half_width)
+    lower, upper = geometry.domain(p.tank_width, geometry.snap(wall_height, p.l0), p.l0, headroom=p.half_width)
     contact_speed = 0.5 * math.pi * p.speed / math.tan(math.radians(p.deadrise))
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(water,), probes=probes, lower=lower,
@@ -139,12 +139,9 @@ def build_wedge(p: WedgeParams) -> SceneSetup:
     )
 
 
-def _snap(length: float, l0: float) -> float:
-    return math.ceil(length / l0 - 1e-9) * l0
-
-
 @dataclass(frozen=True)
-class PlateParams:
+class PlateParams(LiquidGasParams):
+    cs_liquid: float = param(100.0, "liquid (artificial) sound speed c_l [m/s]")
     l0: float = param(0.005, "particle spacing [m]")
     tank_width: float = param(0.6, "tank width [m]")
     depth: float = param(0.15, "water depth [m]")
@@ -154,12 +151,6 @@ class PlateParams:
     speed: float = param(3.0, "initial (impact) speed V0 of the plate [m/s]")
     mass: float = param(20.0, "plate mass per unit span M [kg/m]")
     air: bool = param(True, "fill the tank above the water with gas (false: void)")
-    rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
-    nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
-    cs_liquid: float = param(100.0, "liquid (artificial) sound speed c_l [m/s]")
-    rho_gas: float = param(1.2, "gas density [kg/m^3]")
-    nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
-    cs_gas: float = param(340.0, "gas sound speed [m/s]")
     air_height: float = param(0.2, "height of the gas layer above the water [m] (air = true); leave gas above the "
                                    "plate, or its wake sucks a thin layer in")
     acoustic_courant: float = param(0.5, "c_l dt / l0")
@@ -174,25 +165,12 @@ def build_plate(p: PlateParams) -> SceneSetup:
         raise ConfigError(f"params.plate_width = {p.plate_width} must be below tank_width = {p.tank_width}")
     if p.air and p.gap + p.plate_thickness > p.air_height:
         raise ConfigError("params.air_height must cover the gap and the plate (air = true)")
-    liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
-    liquid.validate("params")
-    phases = (liquid,)
-    height = _snap(p.depth + max(p.air_height, p.gap + p.plate_thickness) + 2 * p.l0, p.l0)
-    walls = geometry.tank(p.tank_width, height, p.l0)
-    water, wk = geometry.fluid_block(0.0, 0.0, p.tank_width, p.depth, p.l0)
-    parts_pos, parts_kind, parts_phase = [walls[0], water], [walls[1], wk], [np.zeros(len(walls[1]), np.int32),
-                                                                             np.zeros(len(wk), np.int32)]
+    liquid, gas = _phases(p)
+    height = geometry.snap(p.depth + max(p.air_height, p.gap + p.plate_thickness) + 2 * p.l0, p.l0)
+    layers = [_layer(0.0, 0.0, p.tank_width, p.depth, p.l0, 0)]
     if p.air:
-        gas = Phase("gas", p.rho_gas, p.nu_gas, p.cs_gas, gas=True)
-        gas.validate("params.gas")
-        phases = (liquid, gas)
-        air, ak = geometry.fluid_block(0.0, p.depth, p.tank_width, _snap(p.air_height, p.l0), p.l0)
-        parts_pos.append(air)
-        parts_kind.append(ak)
-        parts_phase.append(np.ones(len(ak), np.int32))
-    pos = np.concatenate(parts_pos, axis=1)
-    kind = np.concatenate(parts_kind)
-    phase = np.concatenate(parts_phase)
+        layers.append(_layer(0.0, p.depth, p.tank_width, geometry.snap(p.air_height, p.l0), p.l0, 1))
+    pos, kind, phase = _assemble(geometry.tank(p.tank_width, height, p.l0), layers)
     vel = np.zeros_like(pos)
     x0 = 0.5 * (p.tank_width - p.plate_width)
     y0 = p.depth + p.gap
@@ -202,9 +180,10 @@ def build_plate(p: PlateParams) -> SceneSetup:
     probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "plate_")
     lower, upper = geometry.domain(p.tank_width, height, p.l0, headroom=0.5 * p.tank_width)
     return SceneSetup(
-        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=phases, probes=probes, lower=lower, upper=upper,
-        u_ref=p.speed, gravity=(0.0, -p.gravity), dt_max=p.acoustic_courant * p.l0 / p.cs_liquid, body=body,
-        normal=normal, bodies=(motion,),
+        pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(liquid, gas) if p.air else (liquid,),
+        probes=probes, lower=lower, upper=upper, u_ref=p.speed, gravity=(0.0, -p.gravity),
+        dt_max=p.acoustic_courant * p.l0 / p.cs_liquid, body=body, normal=normal, bodies=(motion,),
+        ecs_bounds=_ecs_bounds(p),
         scales={"acoustic": p.rho_liquid * p.cs_liquid * p.speed, "V": p.speed, "gap": p.gap,
                 "plate_width": p.plate_width, "mass": p.mass},
     )
