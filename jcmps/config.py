@@ -201,15 +201,16 @@ class Phase:
     cs: float = 1500.0
     gas: bool = False
 
-    def validate(self, where: str = "phase") -> None:
-        _check_range(f"{where}.rho", self.rho, 0.0, 1e5, low_open=True)
-        _check_range(f"{where}.nu", self.nu, 0.0, 1e3)
+    def validate(self, where: str = "phase", suffix: str = "") -> None:
+        """Check the values; errors name ``{where}.rho{suffix}`` etc. (``params.rho_liquid``)."""
+        _check_range(f"{where}.rho{suffix}", self.rho, 0.0, 1e5, low_open=True)
+        _check_range(f"{where}.nu{suffix}", self.nu, 0.0, 1e3)
         if not (self.cs > 0):
             raise ConfigError(
-                f"{where}.cs must be a positive sound speed [m/s] (or inf for incompressible), got {self.cs!r}"
+                f"{where}.cs{suffix} must be a positive sound speed [m/s] (or inf for incompressible), got {self.cs!r}"
             )
         if self.gas and math.isinf(self.cs):
-            raise ConfigError(f"{where}.cs of a gas must be finite (a gas is compressible), got {self.cs!r}")
+            raise ConfigError(f"{where}.cs{suffix} of a gas must be finite (a gas is compressible), got {self.cs!r}")
 
 
 WATER = Phase("water", 1000.0, 1.0e-6, 1500.0)
@@ -284,6 +285,16 @@ def coerce(name: str, value: Any, annotation: Any) -> Any:
     raise ConfigError(f"{name}: unsupported type {annotation!r}")
 
 
+def _check_finite(name: str, value: Any, cls: type, key: str) -> None:
+    """No NaN anywhere; ±inf only in a field whose metadata says ``infinite_ok`` (an incompressible sound speed)."""
+    values = value if isinstance(value, tuple) else (value,)
+    for v in values:
+        if isinstance(v, float) and not math.isfinite(v):
+            fld = {f.name: f for f in dataclasses.fields(cls)}[key]
+            if math.isnan(v) or not (v > 0 and fld.metadata.get("infinite_ok", False)):
+                raise ConfigError(f"{name} must be a finite number, got {value!r}")
+
+
 def from_table(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
     """Build dataclass ``cls`` from a TOML table, starting from ``base`` (or the defaults)."""
     if not isinstance(table, dict):
@@ -295,6 +306,7 @@ def from_table(cls: type, table: dict[str, Any], where: str, base: Any = None) -
         if key not in names:
             raise ConfigError(f"unknown key {where}.{key}; known keys: {', '.join(sorted(names))}")
         values[key] = coerce(f"{where}.{key}", value, hints[key])
+        _check_finite(f"{where}.{key}", values[key], cls, key)
     obj = dataclasses.replace(base, **values) if base is not None else cls(**values)
     return obj
 

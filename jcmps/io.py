@@ -9,7 +9,8 @@ Layout of ``FILE.h5``:
   ``probes/front/time``, ``probes/front/x`` [s, m] for the surge front.
 * ``probes/<region>/{time, pressure, area, count}`` for every region probe (a gas pocket: mean pressure, area [m²],
   number of particles).
-* ``phases/<phase>/{time, area}``: the area (2D volume) of each phase.
+* ``phases/<phase>/{time, area, count}``: the area (2D volume) and the number of active fluid particles of each
+  phase.
 * ``bodies/<body>/{time, x, y, u, v, fx, fy, peak_pressure}``: each rigid body's displacement from its start [m],
   velocity [m/s], fluid force per unit span [N/m] and the largest pressure on its wall particles [Pa].
 * ``solver/{time, cg_iters, residual, initial_residual, converged, n_fluid, mean_n_ratio, max_speed}`` per step,
@@ -114,7 +115,7 @@ class Writer:
         self.phase_ds = {}
         for name in self.phase_names:
             g = phg.create_group(name)
-            self.phase_ds[name] = (_series(g, "time"), _series(g, "area"))
+            self.phase_ds[name] = (_series(g, "time"), _series(g, "area"), _series(g, "count", np.int64))
         self.body_names = list(body_names)
         bg = self.f.create_group("bodies")
         self.body_ds = {}
@@ -145,7 +146,8 @@ class Writer:
             for c, ds in enumerate(values):
                 _append(ds, np.asarray(rec.regions)[:, k, c])
         for k, name in enumerate(self.phase_names):
-            ts, ars = self.phase_ds[name]
+            ts, ars, cs = self.phase_ds[name]
+            _append(cs, np.asarray(rec.phase_count)[:, k])
             _append(ts, t)
             _append(ars, np.asarray(rec.phase_area)[:, k])
         for k, name in enumerate(self.body_names):

@@ -203,6 +203,10 @@ class Result:
         """(time, number of particles) of a region probe's phase inside its box."""
         return self.records.time, self.records.regions[:, self.region_names.index(name), 2]
 
+    def phase_count(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, number of active fluid particles) of a phase."""
+        return self.records.time, self.records.phase_count[:, self.phase_names.index(name)]
+
     def phase_area(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(time, area [m²]) of a whole phase."""
         return self.records.time, self.records.phase_area[:, self.phase_names.index(name)]
@@ -250,6 +254,7 @@ class Simulation:
             raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
         body_vel = np.array([[m.vx[0], m.vy[0]] for m in s.bodies]).reshape(-1, 2)
         self.state = make_state(s.pos, s.kind, s.phase, s.vel, capacity, s.body, s.normal, body_vel)
+        self.capacity_log: list[dict[str, int]] = []  # each growth: the chunk's first step and the new capacities
         self.physics = Physics(
             rho=jnp.array([ph.rho for ph in s.phases]),
             nu=jnp.array([ph.nu for ph in s.phases]),
@@ -442,6 +447,7 @@ class Simulation:
             if rec.list_overflow.any():
                 width = max(width, g.max_neighbors + 4)
             self.model = self.model.with_grid(g.with_capacity(cells, width))
+            self.capacity_log.append({"step": int(state.step), "cell_capacity": cells, "max_neighbors": width})
 
 
 _QUANTITIES = ((1, "pressure"), (2, "position"), (4, "velocity"))

@@ -92,6 +92,7 @@ class StepRecord(NamedTuple):
     probes: jax.Array  # (n_probes,)
     regions: jax.Array  # (n_regions, 3): mean pressure, area, particle count
     phase_area: jax.Array  # (n_phases,)
+    phase_count: jax.Array  # (n_phases,) active fluid particles of each phase
     front: jax.Array
     cg_iters: jax.Array
     residual: jax.Array
@@ -316,6 +317,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE), body_pos),
         regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
         phase_area=mp.phase_areas(area, phase, fluid_new, model.n_phases),
+        phase_count=jnp.stack([jnp.sum(fluid_new & (phase == k)) for k in range(model.n_phases)]).astype(jnp.int32),
         front=surge_front(pos_new, fluid_new & ~gas),
         cg_iters=sol.iters,
         residual=sol.residual,

@@ -76,9 +76,9 @@ def test_struck_gas_column_jump():
 
 
 def test_multiphase_input_errors():
-    with pytest.raises(ConfigError, match="params.gas.cs"):
+    with pytest.raises(ConfigError, match="params.cs_gas"):
         Simulation(load_config("piston", ["cs_gas=-1"]))
-    with pytest.raises(ConfigError, match="params.gas.rho"):
+    with pytest.raises(ConfigError, match="params.rho_gas"):
         Simulation(load_config("piston", ["rho_gas=0"]))
     with pytest.raises(ConfigError, match="params.ecs_band_min"):
         Simulation(load_config("piston", ["ecs_band_min=-0.1"]))

@@ -67,6 +67,31 @@ def test_neighbour_overflow_grows_capacity_and_matches_roomy_run():
     np.testing.assert_allclose(np.asarray(res.state.p), np.asarray(ref.state.p), rtol=1e-9, atol=1e-9)
 
 
+def test_capacity_overflow_mid_run_grows_and_matches_a_run_started_large():
+    """Started with exactly the neighbour capacities its first step needs, the K&O dam break overflows later: the
+    collapsing column packs more neighbours into a particle's disc than the lattice at rest. The overflowing chunk
+    is redone with grown capacities; the result equals a run started with those capacities, positions to 1e-12 of
+    the tank (not bitwise: a wider list sums in another order, and the CG solves carry that rounding on)."""
+    over = ("run.t_end=0.05", "run.chunk_steps=20")
+    tight = _sim("dam_break_ko", *over)
+    _, first = run_chunk(tight.state, tight.physics, tight.model, 1)
+    need = int(first.max_cell_count[0]), int(first.max_neighbors[0])
+    tight.model = tight.model.with_grid(tight.model.grid.with_capacity(*need))
+    res = tight.run()
+    assert tight.capacity_log, "no overflow: the test no longer exercises the growth"
+    assert tight.capacity_log[0]["step"] > 0, "the overflow must come mid-run, not in the first chunk"
+    grown = tight.model.grid
+    assert grown.max_neighbors > need[1]
+    roomy = _sim("dam_break_ko", *over)
+    roomy.model = roomy.model.with_grid(grown)
+    ref = roomy.run()
+    assert not roomy.capacity_log
+    tank = tight.setup.upper[0] - tight.setup.lower[0]
+    np.testing.assert_allclose(np.asarray(res.state.pos), np.asarray(ref.state.pos), rtol=0, atol=1e-12 * tank)
+    np.testing.assert_allclose(np.asarray(res.state.p), np.asarray(ref.state.p), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(res.records.n_fluid, ref.records.n_fluid)
+
+
 def test_fluid_leaving_the_domain_is_deactivated_and_counted():
     sim = _sim("hydrostatic")
     s = sim.state

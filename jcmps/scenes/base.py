@@ -87,9 +87,10 @@ def get(name: str) -> SceneSpec:
     return REGISTRY[name]
 
 
-def param(default: Any, help: str) -> Any:
-    """A scene parameter with a help text (shown by ``jcmps scenes``)."""
-    return field(default=default, metadata={"help": help})
+def param(default: Any, help: str, infinite_ok: bool = False) -> Any:
+    """A scene parameter with a help text (shown by ``jcmps scenes``); ``infinite_ok``: +inf is a valid value (an
+    incompressible sound speed); otherwise a non-finite value is refused."""
+    return field(default=default, metadata={"help": help, "infinite_ok": infinite_ok})
 
 
 def positive(name: str, value: float) -> None:

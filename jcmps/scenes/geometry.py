@@ -16,7 +16,8 @@ from ..particles import DUMMY, FLUID, WALL
 
 WALL_LAYERS = 1
 DUMMY_LAYERS = 3
-MAX_CELLS_PER_AXIS = 20000  # 4e8 lattice sites: far beyond what fits in memory, refused before allocating
+MAX_CELLS_PER_AXIS = 20000  # refused before allocating
+MAX_SITES = 30_000_000  # lattice sites in one block or tank bounding box; beyond this a 2D run does not fit memory here
 
 
 def cells_along(length: float, l0: float, name: str) -> int:
@@ -39,8 +40,16 @@ def snap(length: float, l0: float) -> float:
     return math.ceil(length / l0 - 1e-9) * l0
 
 
+def check_sites(n: int, l0: float, what: str) -> None:
+    """Refuse, before allocating, a lattice of more than ``MAX_SITES`` sites."""
+    if n > MAX_SITES:
+        raise ConfigError(f"params.l0 = {l0:g} m gives {n:.3g} lattice sites in the {what}, more than {MAX_SITES:.1e}"
+                          " (beyond the memory of a run here); raise l0")
+
+
 def block(x0: float, y0: float, nx: int, ny: int, l0: float) -> np.ndarray:
     """(2, nx·ny) lattice points (x0 + (i + ½) l0, y0 + (j + ½) l0)."""
+    check_sites(nx * ny, l0, "fluid")
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     return np.stack([x0 + (ix.ravel() + 0.5) * l0, y0 + (iy.ravel() + 0.5) * l0])
 
@@ -54,6 +63,7 @@ def tank(width: float, height: float, l0: float, closed_top: bool = False) -> tu
     ny = cells_along(height, l0, "tank height")
     layers = WALL_LAYERS + DUMMY_LAYERS
     top = ny + (layers if closed_top else 0)
+    check_sites((nx + 2 * layers) * (top + layers), l0, "tank's bounding box")
     ix, iy = np.meshgrid(np.arange(-layers, nx + layers), np.arange(-layers, top), indexing="ij")
     ix, iy = ix.ravel(), iy.ravel()
     # Distance outside the interior, in layers: 1 for the wall layer, 2.. for the dummies.

@@ -44,8 +44,8 @@ def _ecs_bounds(p) -> tuple[float, float]:
 def _phases(p) -> tuple[Phase, ...]:
     liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
     gas = Phase("gas", p.rho_gas, p.nu_gas, p.cs_gas, gas=True)
-    liquid.validate("params.liquid")
-    gas.validate("params.gas")
+    liquid.validate("params", "_liquid")
+    gas.validate("params", "_gas")
     return liquid, gas
 
 
@@ -69,7 +69,7 @@ class LiquidGasParams:
 
     rho_liquid: float = param(1000.0, "liquid density [kg/m^3]")
     nu_liquid: float = param(1.0e-6, "liquid kinematic viscosity [m^2/s]")
-    cs_liquid: float = param(1500.0, "liquid sound speed [m/s]")
+    cs_liquid: float = param(1500.0, "liquid sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     rho_gas: float = param(1.2, "gas density [kg/m^3]")
     nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
     cs_gas: float = param(340.0, "gas sound speed [m/s]")
@@ -166,9 +166,11 @@ class DamBreakAirParams(LiquidGasParams):
 
 def build_dam_break_air(p: DamBreakAirParams) -> SceneSetup:
     """The Lobovsky dam break with the rest of the tank filled with air (open top: atmosphere above)."""
-    positive("l0", p.l0)
+    for name in ("l0", "column_width", "column_height", "tank_width", "tank_height", "probe_radius"):
+        positive(name, getattr(p, name))
     if p.column_width >= p.tank_width or p.column_height >= p.tank_height:
-        raise ConfigError("params: the water column must fit inside the tank with air above and beside it")
+        raise ConfigError("params.column_width/column_height: the water column must fit inside the tank with air"
+                          " above and beside it")
     phases = _phases(p)
     water = _layer(0.0, 0.0, p.column_width, p.column_height, p.l0, 0)
     air_side = _layer(p.column_width, 0.0, p.tank_width - p.column_width, p.column_height, p.l0, 1)

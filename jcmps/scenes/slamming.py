@@ -91,7 +91,7 @@ class WedgeParams:
     gravity: float = param(0.0, "gravitational acceleration [m/s^2] (0: the similarity solutions' setting)")
     rho: float = param(1000.0, "water density [kg/m^3]")
     nu: float = param(1.0e-6, "water kinematic viscosity [m^2/s]")
-    cs: float = param(float("inf"), "water sound speed [m/s] (inf: incompressible)")
+    cs: float = param(float("inf"), "water sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     sensors: tuple[float, ...] = param((0.25, 0.5, 0.75), "sensors on the right bottom face at these fractions of b")
 
 

@@ -23,7 +23,7 @@ class HydrostaticParams:
     tank_height: float = param(0.4, "tank wall height [m]")
     rho: float = param(1000.0, "water density [kg/m^3]")
     nu: float = param(1.0e-6, "kinematic viscosity [m^2/s]")
-    cs: float = param(1500.0, "water sound speed [m/s] (inf: incompressible)")
+    cs: float = param(1500.0, "water sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
     probe_radius: float = param(2.0, "probe averaging radius [l0]")
 
@@ -48,6 +48,7 @@ def build_hydrostatic(p: HydrostaticParams) -> SceneSetup:
     pos, kind = geometry.assemble(
         [geometry.tank(p.width, p.tank_height, p.l0), geometry.fluid_block(0.0, 0.0, p.width, p.depth, p.l0)]
     )
+    positive("probe_radius", p.probe_radius)
     r = p.probe_radius * p.l0
     probes = (Probe("bottom", p.width / 2, 0.0, r), Probe("mid_depth", p.width / 2, p.depth / 2, r))
     lower, upper = geometry.domain(p.width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
@@ -68,7 +69,7 @@ class DamBreakParams:
     probe_radius: float = param(2.0, "probe averaging radius [l0]")
     rho: float = param(1000.0, "water density [kg/m^3]")
     nu: float = param(1.0e-6, "kinematic viscosity [m^2/s]")
-    cs: float = param(1500.0, "water sound speed [m/s] (inf: incompressible)")
+    cs: float = param(1500.0, "water sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     gravity: float = param(9.81, "gravitational acceleration [m/s^2]")
 
 
@@ -90,6 +91,7 @@ def build_dam_break(p: DamBreakParams) -> SceneSetup:
             geometry.fluid_block(0.0, 0.0, p.column_width, p.column_height, p.l0),
         ]
     )
+    positive("probe_radius", p.probe_radius)
     r = p.probe_radius * p.l0
     probes = far_wall_probes(p.tank_width, p.sensor_heights, r)
     lower, upper = geometry.domain(p.tank_width, p.tank_height, p.l0, headroom=0.5 * p.tank_height)
