@@ -6,6 +6,8 @@
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
     jcmps report accuracy|stability [--quick] --out DIR
     jcmps fit SCENE --probe NAME --data FILE|lobovsky:SENSOR[:band] --free NAME=LO:HI [...] [--steps N] ...
+    jcmps sweep SWEEP.toml --out DIR [--devices N] [--sequential] [--coordinator HOST:PORT --num-processes N
+                --process-id K]
 
 SCENE is a built-in scene name or a TOML file (default: ``dam_break``). User errors (unknown scene, unknown or
 mistyped key, non-physical value, too large a time step) print one line ``jcmps: error: ...`` and exit with
@@ -67,7 +69,51 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
     f.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     f.add_argument("--no-progress", action="store_true")
+    sw = sub.add_parser("sweep", help="run a family of parameter values as one compiled, sharded batch")
+    sw.add_argument("sweep", help="sweep file: a scene TOML with a [sweep] table (grid = {...} or list = [...])")
+    sw.add_argument("--out", required=True, help="output folder: member_<k>.h5 per member and sweep.json")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a setting of every member (as jcmps run --set)")
+    sw.add_argument("--devices", type=int, default=None, help="use the first N devices (default: all)")
+    sw.add_argument("--sequential", action="store_true", help="run the members one by one (reference, baseline)")
+    sw.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                    help="multi-host: address of process 0 for jax.distributed.initialize")
+    sw.add_argument("--num-processes", type=int, default=None, help="multi-host: number of processes")
+    sw.add_argument("--process-id", type=int, default=None, help="multi-host: this process's index (0 .. N-1)")
     return ap
+
+
+def _cmd_sweep(args) -> int:
+    from .config import ConfigError
+
+    dist = (args.coordinator, args.num_processes, args.process_id)
+    if any(v is not None for v in dist):
+        if any(v is None for v in dist):
+            raise ConfigError("a multi-host sweep needs all of --coordinator, --num-processes and --process-id")
+        if not 0 <= args.process_id < args.num_processes:
+            raise ConfigError(f"--process-id must be in [0, {args.num_processes - 1}], got {args.process_id}")
+        import jax
+
+        # before anything touches a device; CPU processes exchange the control values through gloo
+        try:
+            jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        except (AttributeError, KeyError, ValueError):
+            pass
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    from . import batch
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    sweep = batch.load_sweep(args.sweep, args.overrides)
+    log(f"jcmps: sweep {args.sweep}: {len(sweep.members)} members of {sweep.base.get('scene')!r} over "
+        f"{', '.join(sweep.names)}")
+    if args.sequential:
+        res = batch.run_sequential(sweep, out=args.out, log=log)
+    else:
+        res = batch.run_sweep(sweep, out=args.out, devices=args.devices, log=log)
+    print(json.dumps(res.summary()))
+    return 0
 
 
 def _measurement(spec: str):
@@ -227,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate,
-                "report": _cmd_report, "fit": _cmd_fit}[args.command](args)
+                "report": _cmd_report, "fit": _cmd_fit, "sweep": _cmd_sweep}[args.command](args)
     except (ConfigError, DataMissing) as e:
         print(f"jcmps: error: {e}", file=sys.stderr)
         return 2
