@@ -457,6 +457,21 @@ class SweepResult:
         return rows
 
 
+def group(sims: list[Simulation]) -> list[list[int]]:
+    """Indices of the members that share one program (the same ``program_model`` up to neighbour capacities)."""
+    keys: dict[Model, list[int]] = {}
+    for k, sim in enumerate(sims):
+        keys.setdefault(_group_key(sim), []).append(k)
+    return list(keys.values())
+
+
+def plan(sweep: Sweep) -> tuple[list[list[int]], list[str]]:
+    """(groups, swept names that split them) of a sweep, without running it."""
+    sims = [build_member(sweep, m) for m in sweep.members]
+    groups = group(sims)
+    return groups, _split_keys(sweep, sims, groups)
+
+
 def _split_keys(sweep: Sweep, sims: list[Simulation], groups: list[list[int]]) -> list[str]:
     """The swept names whose values differ between groups (what keeps members from sharing one program)."""
     if len(groups) < 2:
@@ -506,10 +521,7 @@ def run_sweep(sweep: Sweep, out: str | Path | None = None, devices: int | None =
         out.mkdir(parents=True, exist_ok=True)
     mesh = make_mesh(devices)
     sims = [build_member(sweep, m) for m in sweep.members]
-    keys: dict[Model, list[int]] = {}
-    for k, sim in enumerate(sims):
-        keys.setdefault(_group_key(sim), []).append(k)
-    groups = list(keys.values())
+    groups = group(sims)
     results: list[Result | None] = [None] * len(sims)
     for g, idx in enumerate(groups):
         if log:
@@ -656,5 +668,5 @@ def run_sequential(sweep: Sweep, out: str | Path | None = None, log: Callable[[s
     return res
 
 
-__all__ = ["Member", "Sweep", "SweepResult", "batch_chunk", "build_member", "load_sweep", "make_mesh",
-           "members_from", "program_model", "run_sequential", "run_sweep"]
+__all__ = ["Member", "Sweep", "SweepResult", "batch_chunk", "build_member", "group", "load_sweep", "make_mesh",
+           "members_from", "plan", "program_model", "run_sequential", "run_sweep"]
