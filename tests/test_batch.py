@@ -148,3 +148,39 @@ def test_unstable_member_fails_alone_with_its_cause(sharded):
         assert f.attrs["sweep.initial_speed"] == 3.0
         assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
         assert f["solver/time"].shape[0] == 21
+
+
+@pytest.mark.slow
+def test_two_processes_with_jax_distributed(tmp_path):
+    """Two processes on this machine (one CPU device each) joined by jax.distributed run one batch; together they
+    write every member, equal to the members run one by one."""
+    import socket
+
+    import h5py
+
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('scene = "piston"\n[params]\nl0 = 0.01\n[run]\nt_end = 0.0022\nprogress = false\n'
+                     '[sweep]\ngrid = { cs_gas = [200.0, 340.0], initial_speed = [0.01, 0.05] }\n')
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1", "PYTHONPATH": str(ROOT)}
+    out = tmp_path / "out"
+    procs = [subprocess.Popen([sys.executable, "-m", "jcmps", "sweep", str(sweep), "--out", str(out), "--coordinator",
+                               f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(k)],
+                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for k in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    summaries = [json.loads(o[0].strip().splitlines()[-1]) for o in outs]
+    assert all(s["processes"] == 2 and s["devices"] == 2 and s["compilations"] == 1 for s in summaries)
+    held = [json.loads((out / f"sweep.p{k}.json").read_text())["members_table"] for k in range(2)]
+    assert sorted(r["index"] for rows in held for r in rows) == [0, 1, 2, 3] and all(held)
+    ref = batch.run_sequential(batch.load_sweep(sweep))
+    for rows in held:
+        for r in rows:
+            with h5py.File(out / r["file"], "r") as f:
+                p = f["probes/bottom/pressure"][()]
+                assert f.attrs["status"] == "complete"
+            t, q = ref.results[r["index"]].probe("bottom")
+            assert p.shape == q.shape and np.max(np.abs(p - q)) <= 1e-12 * np.max(np.abs(q))
