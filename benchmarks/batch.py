@@ -18,6 +18,9 @@ Fields:
 * ``sequential_members_per_s``: members / wall time of ``batch.run_sequential`` (each member through
   ``Simulation.run``, compiled beforehand); best of ``--repeats``; it runs on one device whatever ``devices`` is;
 * ``speedup`` = members_per_s / sequential_members_per_s;
+* ``compile_s``, ``sequential_compile_s``: the first pass's extra wall time (JIT compile) of the batch and of the
+  one-by-one runs (these share one compiled chunk: same model, same chunk length); a separate ``jcmps run``
+  process per member would pay the latter once per member;
 * ``batch_wall_s``, ``sequential_wall_s`` and ``batch_cpu_s``, ``sequential_cpu_s``: the best wall and process
   CPU times (all threads) of the interleaved repeats: on a loaded machine the CPU time is the steadier measure of
   the work done, the wall time shows what parallelism over the devices buys;
@@ -59,7 +62,9 @@ def child(args) -> None:
         t0 = time.perf_counter()
         first = batch.run_sweep(sweep)
         t_first = time.perf_counter() - t0
+        t0 = time.perf_counter()
         batch.run_sequential(sweep)  # compile
+        t_first_seq = time.perf_counter() - t0
         best = seq = cpu = seq_cpu = float("inf")
         for _ in range(args.repeats):  # interleaved, so that both see the same load on a shared machine
             t0, c0 = time.perf_counter(), time.process_time()
@@ -75,6 +80,7 @@ def child(args) -> None:
                 "speedup": round(seq / best, 3), "batch_wall_s": round(best, 3), "sequential_wall_s": round(seq, 3),
                 "batch_cpu_s": round(cpu, 3), "sequential_cpu_s": round(seq_cpu, 3),
                 "compile_s": round(max(0.0, t_first - best), 2), "compilations": first.compilations,
+                "sequential_compile_s": round(max(0.0, t_first_seq - seq), 2),
                 "cg_iters_mean": round(float(iters.mean()), 1),
                 "cg_iters_max_over_members": round(float(iters.max(axis=0).mean()), 1),
                 "load_1min": round(os.getloadavg()[0], 2)}

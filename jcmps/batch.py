@@ -589,6 +589,9 @@ def _run_group(members: list[Member], sims: list[Simulation], mesh: Mesh, out: P
                 width = max(width, g.max_neighbors + 4)
             model = model.with_grid(g.with_capacity(cells, width))
             redo += 1
+            if redo > 50:
+                raise SimulationError(f"the neighbour capacities kept overflowing ({cells} per cell, {width} per "
+                                      "particle after 50 redone chunks)")
             if log:
                 log(f"jcmps: sweep: neighbour capacity grown to {cells} per cell, {width} per particle; chunk redone")
             continue

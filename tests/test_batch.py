@@ -184,3 +184,23 @@ def test_two_processes_with_jax_distributed(tmp_path):
                 assert f.attrs["status"] == "complete"
             t, q = ref.results[r["index"]].probe("bottom")
             assert p.shape == q.shape and np.max(np.abs(p - q)) <= 1e-12 * np.max(np.abs(q))
+
+
+@pytest.mark.slow
+def test_capacity_overflow_grows_for_all_members(monkeypatch):
+    """Neighbour capacities far too small: the batch grows them for every member and redoes the chunk (one more
+    compilation each time), and still equals the members run one by one (which grow theirs alone)."""
+    import functools
+
+    from jcmps import neighbors, simulation
+
+    monkeypatch.setattr(simulation.neighbors, "make_grid", functools.partial(neighbors.make_grid, margin=0.35))
+    sweep = batch.load_sweep({"scene": "piston", "params": {"l0": 0.01}, "run": {"t_end": 0.0022},
+                              "sweep": {"list": [{"initial_speed": 0.05}, {"initial_speed": 0.02, "cs_gas": 200.0}]}})
+    res = batch.run_sweep(sweep)
+    ref = batch.run_sequential(sweep)
+    assert res.compilations >= 2
+    for a, b in zip(res.results, ref.results):
+        assert a.status == b.status == "complete"
+        np.testing.assert_allclose(a.records.probes, b.records.probes, rtol=0, atol=1e-12 * np.abs(b.records.probes).max())
+        np.testing.assert_allclose(np.asarray(a.state.pos), np.asarray(b.state.pos), rtol=0, atol=1e-14)
