@@ -19,8 +19,9 @@ Names of two kinds may be swept:
 
 **One program.** Members whose static model (``jcmps.step.Model``: scheme, solver, grid, l0, probes, bodies; the
 neighbour capacities excepted) is the same form a *group* and run together as one ``jax.vmap`` of the chunk of
-steps over the batch axis, inside ``jax.shard_map`` over a one-dimensional mesh of all devices (axis ``batch``),
-compiled once. A member that changes the geometry or a static switch (``params.l0``, ``scheme.*``, the table of a
+steps over the batch axis, jit-compiled once with that axis sharded over a one-dimensional mesh of all devices
+(``NamedSharding(mesh, P("batch"))``: XLA's SPMD partitioner gives each device its own members; ``jax.shard_map``
+is not used because lineax's CG does not trace inside it in jax 0.10.1). A member that changes the geometry or a static switch (``params.l0``, ``scheme.*``, the table of a
 prescribed body motion) cannot share that program: such members form separate groups, each compiled once, and the
 summary names the keys that split them. Within a group:
 
@@ -73,7 +74,7 @@ from . import __version__, xdmf
 from .config import ConfigError
 from .differentiable import PARAMETERS, Rollout
 from .io import Writer
-from .particles import FLUID, INACTIVE, Physics, State
+from .particles import INACTIVE, Physics, State
 from .simulation import TABLES, Result, Simulation, SimulationError, _first_bad_step, _toml_value, load_config
 from .step import Model, StepRecord, step
 

@@ -202,5 +202,6 @@ def test_capacity_overflow_grows_for_all_members(monkeypatch):
     assert res.compilations >= 2
     for a, b in zip(res.results, ref.results):
         assert a.status == b.status == "complete"
-        np.testing.assert_allclose(a.records.probes, b.records.probes, rtol=0, atol=1e-12 * np.abs(b.records.probes).max())
+        scale = np.abs(b.records.probes).max()
+        np.testing.assert_allclose(a.records.probes, b.records.probes, rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(np.asarray(a.state.pos), np.asarray(b.state.pos), rtol=0, atol=1e-14)
