@@ -72,6 +72,18 @@ class Scheme:
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
         gas_ecs: with ``multiphase`` and ``ecs``, compensate gas particles only outside their EOS band (the
             paper's modified ECS); off, gas particles are pulled back to n0 like the liquid (the standard ECS).
+        gradient_offset: with ``multiphase`` and ``gradient = "standard"`` (the split form: pair-density difference
+            plus the repulsive offset (p_i − p̂_i)/ρ̃_i), which fluid particles get the offset: ``"fluid"`` (all,
+            the earlier behaviour) or ``"liquid"`` (liquid particles only; gas particles keep the pure difference
+            form).
+        shifting: α of a Fickian particle shift (Lind et al. 2012 style, ``jcmps.multiphase.shift``) applied to the
+            positions after the step, δr_i = −α l0² ⟨∇C⟩_i with C = n/n0 over all particles within re_n, limited to
+            ``shifting_max`` l0 per step; 0 (the default) is off. Free-surface particles are not shifted.
+        shifting_phases: which fluid particles are shifted: ``"gas"`` (gas phases only) or ``"fluid"`` (all).
+        shifting_max: largest shift per step, in l0.
+        closed_compatibility: in a PPE without any Dirichlet row (a closed tank), remove the net source of the
+            unknown rows in proportion to κ (``jcmps.ppe.closed_domain_compatibility``): the gas pressure level of
+            a rigid closed box no longer integrates the discrete divergence error.
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -97,6 +109,11 @@ class Scheme:
     multiphase: bool = False
     fds: bool = True
     gas_ecs: bool = True
+    gradient_offset: Literal["fluid", "liquid"] = "fluid"
+    shifting: float = 0.0
+    shifting_phases: Literal["gas", "fluid"] = "gas"
+    shifting_max: float = 0.1
+    closed_compatibility: bool = False
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -104,6 +121,10 @@ class Scheme:
         _check_choice("scheme.hl_normalisation", self.hl_normalisation, ("lattice", "published"))
         _check_choice("scheme.hs_normalisation", self.hs_normalisation, ("lattice", "published"))
         _check_choice("scheme.gradient", self.gradient, ("standard", "symmetric", "difference", "cmps"))
+        _check_choice("scheme.gradient_offset", self.gradient_offset, ("fluid", "liquid"))
+        _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
+        _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
+        _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)
         _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
         _check_range("scheme.density_relaxation", self.density_relaxation, 0.0, 1.0)
         _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)

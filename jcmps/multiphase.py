@@ -12,6 +12,10 @@ All of them are compiled only when ``Scheme.multiphase`` is on; a single-phase s
   n_min,i = n0 (1 + κ_i p̂_min,i)(1 − δ_min), n_max,i = n0 (1 + κ_i p̂_max,i)(1 + δ_max), with p̂_min/max the
   smallest/largest p^k over i and its neighbours and κ = 1/(ρ0 Cs²). ECS acts only outside the band, against the
   violated edge (``jcmps.ppe.ecs`` with n_ref = that edge), so it is continuous in δ_min, δ_max and in Cs.
+* **Particle shifting** (Fickian, after Lind et al. 2012, J. Comput. Phys. 231): δr_i = −α l0² ⟨∇C⟩_i with the
+  concentration C = n/n0 and ⟨∇C⟩_i = (d/n0) Σ_j r_ij w_ij / r² over every particle (fluid of either phase, wall,
+  dummy) within re: zero on a regular lattice, pointing towards crowded neighbours, so the shift evens out the
+  distribution without moving particles into walls or the other phase. |δr_i| ≤ δ_max l0.
 * **Phase area**: the area (2D volume) of a particle is l0² / (1 + s (n_i/n0 − 1)); summed per phase it tracks
   each phase's volume.
 """
@@ -85,3 +89,15 @@ def phase_areas(area, phase, fluid, n_phases: int):
     """(n_phases,) area of each phase: the sum of its particles' areas."""
     a = jnp.where(fluid, area, 0.0)
     return jnp.stack([jnp.sum(jnp.where(phase == k, a, 0.0)) for k in range(n_phases)])
+
+
+def shift(pairs: ops.Pairs, re: float, n0: float, l0: float, include, alpha: float, max_shift: float):
+    """(2, N) Fickian shift δr_i = −α l0² (d/n0) Σ_j r_ij w_ij / r² (neighbours in ``include``), |δr| ≤ max_shift l0."""
+    w = ops.pair_weights(pairs, re, include)
+    gx = ops.DIM / n0 * jnp.sum(w * pairs.dx / pairs.r**2, axis=1)
+    gy = ops.DIM / n0 * jnp.sum(w * pairs.dy / pairs.r**2, axis=1)
+    d = -alpha * l0 * l0 * jnp.stack([gx, gy])
+    size = jnp.sqrt(jnp.sum(d * d, axis=0))
+    limit = max_shift * l0
+    factor = jnp.where(size > limit, limit / jnp.where(size > 0, size, 1.0), 1.0)
+    return d * factor

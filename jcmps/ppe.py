@@ -92,7 +92,26 @@ def source_standard(n, n0, dt, relaxation):
     return relaxation * (n - n0) / (n0 * dt)
 
 
-def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt) -> PPESystem:
+def closed_domain_compatibility(source, kappa, unknown, dirichlet):
+    """Source of a domain without any Dirichlet row, made compatible: S_i − κ_i Σ_k S_k / Σ_k κ_k (sums over
+    the unknown rows); the source unchanged where a Dirichlet row exists (or where Σ κ = 0).
+
+    The Laplacian rows sum to zero (a_ij = a_ji), so summing the PPE over a closed domain gives
+    Σ κ_i (p_i^{k+1} − p_i^k)/Δt = Σ S_i: the net discrete divergence goes into the compressible rows alone. In a
+    rigid closed box the true net divergence is zero (∮ u·n = 0), so a non-zero Σ S is an error of the discrete
+    divergence; this correction removes it so that Σ κ_i p_i stays constant (the gas volume of a rigid box with an
+    incompressible liquid is constant). Since A·1 = κ/Δt², subtracting κ_i c from the source shifts the solution
+    by the uniform −Δt c: the correction changes the pressure level only, never a pressure difference.
+    """
+    closed = ~jnp.any(dirichlet)
+    total_s = jnp.sum(jnp.where(unknown, source, 0.0))
+    total_k = jnp.sum(jnp.where(unknown, kappa, 0.0))
+    c = jnp.where(closed & (total_k > 0), total_s / jnp.where(total_k > 0, total_k, 1.0), 0.0)
+    return source - kappa * c
+
+
+def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
+             closed_compatibility: bool = False) -> PPESystem:
     """Build the scaled system from the Laplacian weights.
 
     Args:
@@ -105,6 +124,7 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt) -> PPES
         source: (N,) S_i [1/s].
         p_old: (N,) pressure of the previous step.
         dt: time step.
+        closed_compatibility: apply ``closed_domain_compatibility`` to the source (static).
     """
     a = lap_w * (2.0 / (rho[:, None] + rho[j]))
     a = jnp.where(member[j], a, 0.0)
@@ -114,6 +134,8 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt) -> PPES
     sqrt_diag = jnp.sqrt(safe_diag)
     both = unknown[:, None] & unknown[j]
     coef = jnp.where(both, a / (sqrt_diag[:, None] * sqrt_diag[j]), 0.0)
+    if closed_compatibility:
+        source = closed_domain_compatibility(source, kappa, unknown, member & dirichlet)
     b = source / dt + kappa * p_old / dt**2
     rhs = jnp.where(unknown, b / sqrt_diag, 0.0)
     return PPESystem(coef=coef, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown)

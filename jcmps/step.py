@@ -237,7 +237,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
             pairs, model.re_ppe, member
         )
-    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt)
+    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
+                          sch.closed_compatibility)
     sol = ppe.solve(system, pairs.j, state.p, model.solver)
     p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
 
@@ -254,10 +255,12 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         pair_inv_rho = 2.0 / (rho_all[:, None] + rho_all[pairs.j])
         if sch.gradient == "standard":
             # split standard form: the difference part with the pair density, plus the repulsive offset
-            # (p_i − p̂_i) with the particle's own density, for liquid particles only (see the module docstring)
+            # (p_i − p̂_i) with the particle's own density, on all fluid particles or on the liquid only
+            # (scheme.gradient_offset)
             accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, "difference", active, corr, pair_inv_rho)
             offset = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, "offset", active, corr)
-            accel = accel + jnp.where(fluid, offset / rho, 0.0)
+            gets_offset = fluid & ~gas if sch.gradient_offset == "liquid" else fluid
+            accel = accel + jnp.where(gets_offset, offset / rho, 0.0)
         else:
             accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr, pair_inv_rho)
     else:
@@ -283,8 +286,12 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     else:
         body_pos = state.body_pos
 
-    # 8. positions; fluid that leaves the domain is deactivated and counted
+    # 8. positions (plus the optional particle shift); fluid that leaves the domain is deactivated and counted
     pos_new = pos + dt * vel_new
+    if sch.shifting > 0:
+        shifted = fluid & ~surface & (gas if sch.shifting_phases == "gas" else True)
+        delta = mp.shift(pairs, model.re_n, model.n0_n, model.l0, active, sch.shifting, sch.shifting_max)
+        pos_new = pos_new + jnp.where(shifted, delta, 0.0)
     left = fluid & ~neighbors.inside(pos_new, model.grid)
     kind_new = jnp.where(left, INACTIVE, kind)
     fluid_new = kind_new == FLUID
