@@ -12,6 +12,11 @@
   2π/ω, ω² = ρ_g Cs_g²/(ρ_l h e0), at l0 = 5, 2.5, 1.25 mm (e0/l0 = 10, 20, 40).
 * ``gas_column``: the same channel, the liquid striking at V = 1 m/s with Δt resolving the gas acoustics; the
   pressure behind the acoustic front at mid-height against ρ_g Cs_g V.
+* ``two_layer``: gas over liquid in a closed tank at rest (no Dirichlet row), 1 s: the bottom pressure,
+  time-averaged over the second half, against ρ_l g h_l + ρ_g g h_g plus the gas pressure level (the lid probe,
+  averaged over the same time); the continuity of the pressure across the interface (the final particles within
+  2 l0 below and above y = h_l, each brought to y = h_l along its own phase's hydrostatic gradient, their mean
+  difference over ρ_l g h_l); the drift of the gas level, the phases' area changes and the largest speed.
 * ``liquid_impact``: a liquid body with a curved front (compressible liquid, c_l resolved by Δt) hits a wall in
   void and through gas: the no-gas peak wall pressure against the acoustic value ρ_l c_l V, the peak with gas
   against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
@@ -287,6 +292,65 @@ def gas_column(overrides=None, out_dir: Path | None = None, tolerance: float = 0
     }
 
 
+def two_layer(overrides=None, out_dir: Path | None = None, tolerance: float = 0.02) -> dict[str, Any]:
+    """Closed two-layer tank at rest: bottom pressure, interface continuity and the gas pressure level."""
+    sim = _sim("two_layer", ["run.t_end=1.0", "run.progress=false"], overrides)
+    res, stop = _run_to_stop(sim)
+    prm = sim.config.params
+    g, h_l, h_g = prm.gravity, prm.liquid_depth, prm.tank_height - prm.liquid_depth
+    column = prm.rho_liquid * g * h_l + prm.rho_gas * g * h_g
+    t, bottom = res.probe("bottom")
+    _, top = res.probe("top")
+    n = len(t)
+    half = slice(n // 2, None)
+    level = float(np.mean(top[half])) if n else float("nan")
+    mean_bottom = float(np.mean(bottom[half])) if n else float("nan")
+    err = abs(mean_bottom - level - column) / column
+    # continuity across the interface at the end of the run
+    st = res.state
+    pos, p, kind, phase = (np.asarray(a) for a in (st.pos, st.p, st.kind, st.phase))
+    y, l0 = pos[1], sim.setup.l0
+    liq = (kind == 0) & (phase == 0) & (y > h_l - 2 * l0) & (y <= h_l)
+    gas = (kind == 0) & (phase == 1) & (y >= h_l) & (y < h_l + 2 * l0)
+    p_liq = float(np.mean(p[liq] - prm.rho_liquid * g * (h_l - y[liq]))) if liq.any() else float("nan")
+    p_gas = float(np.mean(p[gas] + prm.rho_gas * g * (y[gas] - h_l))) if gas.any() else float("nan")
+    jump = abs(p_liq - p_gas) / (prm.rho_liquid * g * h_l)
+    _, area_l = res.phase_area("liquid")
+    _, area_g = res.phase_area("gas")
+    q = n // 4
+    drift = abs(float(np.mean(top[3 * q:]) - np.mean(top[2 * q:3 * q]))) / column if n >= 4 else float("nan")
+    if out_dir and n:
+        plotting.comparison(
+            [(t, (bottom - top) / column, "(bottom - lid) probe", "line"), (t, top / column, "lid probe (gas level)", "line"),
+             (t, np.ones_like(t), "rho_l g h_l + rho_g g h_g", "line")],
+            Path(out_dir) / "two_layer.png", "t [s]", "p / (rho_l g h_l + rho_g g h_g)",
+            "Closed two-layer tank: bottom pressure above the gas level",
+        )
+    return {
+        "metric": "relative error of the time-averaged bottom pressure vs rho_l g h_l + rho_g g h_g + gas level",
+        "value": err,
+        "tolerance": tolerance,
+        "passed": bool(stop is None and err <= tolerance and jump <= tolerance),
+        "stopped": stop,
+        "steps": n,
+        "t_end_s": float(t[-1]) if n else 0.0,
+        "bottom_mean_pa": mean_bottom,
+        "gas_level_pa": level,
+        "column_pa": column,
+        "gas_level_drift": drift,
+        "interface_jump": jump,
+        "interface_liquid_pa": p_liq,
+        "interface_gas_pa": p_gas,
+        "area_change": {"liquid": float(np.max(np.abs(area_l / area_l[0] - 1))),
+                        "gas": float(np.max(np.abs(area_g / area_g[0] - 1)))},
+        "max_speed": float(np.max(res.records.max_speed)),
+        "n_ratio_max": float(np.max(res.records.n_ratio_max)),
+        "l0": sim.setup.l0,
+        "n_particles": sim.n_particles,
+        **_timing(res),
+    }
+
+
 def _run_to_stop(sim: Simulation) -> tuple[Any, str | None]:
     """(result, None) of a completed run, or (the records up to the last good step, the stop message)."""
     try:
@@ -517,6 +581,7 @@ CASES: dict[str, Callable[..., dict[str, Any]]] = {
     "dambreak_lobovsky": dambreak_lobovsky,
     "piston": piston,
     "gas_column": gas_column,
+    "two_layer": two_layer,
     "liquid_impact": liquid_impact,
     "wedge_wagner": wedge_wagner,
     "plate_cushion": plate_cushion,

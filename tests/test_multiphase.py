@@ -159,3 +159,68 @@ def test_pocket_region_counts_its_gas_particles():
               & (pos[1] <= region.y1))
     _, count = res.region_count("pocket")
     assert count[-1] == inside.sum() > 20
+
+
+def test_closed_domain_compatibility_only_shifts_the_pressure_level():
+    """Without a Dirichlet row the κ-weighted correction makes Σ S vanish, and the solution moves by a uniform
+    constant (A·1 = κ/Δt²): every pressure difference, hence the flow, is unchanged."""
+    from jcmps import ppe
+    from jcmps.config import SolverOptions
+
+    pos, pairs = _pairs(10, 10, 3.1)
+    n = pos.shape[1]
+    rng = np.random.default_rng(5)
+    member = jnp.ones(n, bool)
+    no_surface = jnp.zeros(n, bool)
+    rho = jnp.where(pos[1] < 5, 1000.0, 1.2)
+    kappa = jnp.where(pos[1] < 5, 0.0, 1.0 / (1.2 * 340.0**2))
+    source = jnp.asarray(rng.normal(size=n))
+    lap_w = ops.hl_weights(pairs, 3.1, 18.9764, 0.5386, member)
+    dt = 1e-3
+    opts = SolverOptions(tol=1e-12, max_iters=5000)
+    fixed = ppe.closed_domain_compatibility(source, kappa, member, no_surface)
+    assert abs(float(jnp.sum(fixed))) < 1e-9 * float(jnp.sum(jnp.abs(source)))
+    p = [ppe.solve(ppe.assemble(lap_w, pairs.j, member, no_surface, rho, kappa, source, jnp.zeros(n), dt, cc),
+                   pairs.j, jnp.zeros(n), opts).p for cc in (False, True)]
+    shift = np.asarray(p[1] - p[0])
+    assert np.ptp(shift) < 1e-6 * np.ptp(np.asarray(p[0]))
+    # with a Dirichlet row the source is left alone
+    surface = jnp.zeros(n, bool).at[0].set(True)
+    np.testing.assert_array_equal(np.asarray(ppe.closed_domain_compatibility(source, kappa, member, surface)),
+                                  np.asarray(source))
+
+
+def test_fickian_shift_vanishes_on_the_lattice_and_separates_crowded_particles():
+    pos, pairs = _pairs(12, 12, 2.1)
+    everyone = jnp.ones(pos.shape[1], bool)
+    d = np.asarray(mp.shift(pairs, 2.1, 6.5397, 1.0, everyone, 0.01, 0.1))
+    i = 6 * 12 + 6  # interior particle
+    assert np.hypot(*d[:, i]) < 1e-12
+    # move particle i towards its right-hand neighbour: its shift points back, away from it, and is capped
+    moved = pos.at[0, i].add(0.3)
+    grid = neighbors.make_grid((-1, -1), (13, 13), 3.1, 1.0, 3.1)
+    pairs2 = ops.pair_geometry(moved, neighbors.build(moved, everyone, grid, 3.1).idx)
+    d2 = np.asarray(mp.shift(pairs2, 2.1, 6.5397, 1.0, everyone, 0.01, 0.1))
+    assert d2[0, i] < 0 and abs(d2[1, i]) < 1e-12
+    assert np.hypot(*mp.shift(pairs2, 2.1, 6.5397, 1.0, everyone, 1.0, 0.1)[:, i]) == pytest.approx(0.1)
+
+
+def test_closed_two_layer_tank_holds_its_hydrostatic_pressure():
+    """Gas over liquid in a closed tank (coarse l0 = 2 cm, 0.5 s): no blow-up, a constant gas level, bottom pressure
+    above the level within 5 % of ρ_l g h_l + ρ_g g h_g (the single-phase tank's error at this spacing is 4.8 %)
+    and a continuous pressure across the interface."""
+    from jcmps.validate import two_layer
+
+    res = two_layer(["l0=0.02", "run.t_end=0.5"])
+    assert res["stopped"] is None
+    assert res["value"] < 0.05
+    assert res["interface_jump"] < 0.02
+    assert res["gas_level_drift"] < 1e-3
+
+
+@pytest.mark.slow
+def test_two_layer_validation():
+    from jcmps.validate import two_layer
+
+    res = two_layer()
+    assert res["passed"], res

@@ -8,7 +8,8 @@ keep negative gauge pressures (a gas expands below the ambient pressure).
   Rayleigh–Taylor instability of the heavy-over-light interface). Small oscillations have
   ω² = ρ_g Cs_g² / (ρ_l h e0) (linear EOS); at first contact a struck gas column carries the acoustic jump ρ_g Cs_g v0.
 * ``two_layer``: a closed tank with liquid of depth h under gas filling the rest: no free surface at all, so no
-  Dirichlet row; the gas compressibility keeps the system definite.
+  Dirichlet row; the gas compressibility keeps the system definite. Its scheme (``TWO_LAYER``) adds the split
+  standard gradient, a Fickian shift of the gas and the closed-domain compatibility of the PPE source.
 * ``liquid_impact``: a liquid body with a circular lower front (radius of curvature R) moving down at speed V
   through gas onto the flat bottom of an open tank (the Braeunig et al. 2009 type of impact); ``gas = false``
   runs the same body in void. A compressible liquid (finite ``cs_liquid``, resolved by the time step) bounds the
@@ -30,6 +31,11 @@ from .base import SceneSetup, SceneSpec, param, positive, register
 from .tanks import far_wall_probes
 
 MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "difference", "hs_normalisation": "lattice"}
+# The closed two-layer tank (measured, see README): the difference gradient lets the bottom liquid layer sink into
+# the floor (blow-up at step 384); the split standard form with the offset on every fluid particle, a Fickian shift
+# of the gas (α = 0.01) and the closed-domain compatibility of the source run it for 2 s.
+TWO_LAYER = {**MULTIPHASE, "gradient": "standard", "gradient_offset": "fluid", "shifting": 0.01,
+             "shifting_phases": "gas", "closed_compatibility": True}
 
 
 def _ecs_bounds(p) -> tuple[float, float]:
@@ -252,8 +258,8 @@ register(
 )
 register(
     SceneSpec(
-        "two_layer", TwoLayerParams, build_two_layer, RunOptions(t_end=0.5, courant=0.1, output_interval=0.05),
-        "gas over liquid in a closed tank (no free surface)", MULTIPHASE,
+        "two_layer", TwoLayerParams, build_two_layer, RunOptions(t_end=1.0, courant=0.1, output_interval=0.05),
+        "gas over liquid in a closed tank (no free surface)", TWO_LAYER,
     )
 )
 register(
