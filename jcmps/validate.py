@@ -321,7 +321,8 @@ def two_layer(overrides=None, out_dir: Path | None = None, tolerance: float = 0.
     drift = abs(float(np.mean(top[3 * q:]) - np.mean(top[2 * q:3 * q]))) / column if n >= 4 else float("nan")
     if out_dir and n:
         plotting.comparison(
-            [(t, (bottom - top) / column, "(bottom - lid) probe", "line"), (t, top / column, "lid probe (gas level)", "line"),
+            [(t, (bottom - top) / column, "(bottom - lid) probe", "line"),
+             (t, top / column, "lid probe (gas level)", "line"),
              (t, np.ones_like(t), "rho_l g h_l + rho_g g h_g", "line")],
             Path(out_dir) / "two_layer.png", "t [s]", "p / (rho_l g h_l + rho_g g h_g)",
             "Closed two-layer tank: bottom pressure above the gas level",
