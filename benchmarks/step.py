@@ -199,9 +199,9 @@ def phase_inputs(state, phys, model: Model):
             seen["build"] = (pos, active)
             return real_build(pos, active, grid, radius, *args, **kwargs)
 
-        def solve(system, j, p_guess, opts):
-            seen["solve"] = (system, j, p_guess)
-            return real_solve(system, j, p_guess, opts)
+        def solve(system, j, p_guess, opts, *args):
+            seen["solve"] = (system, j, p_guess, *args)
+            return real_solve(system, j, p_guess, opts, *args)
 
         with replaced(build, solve):
             step(state, phys, model)

@@ -138,6 +138,16 @@ class SolverOptions:
             (particles piled onto each other; measured peaks in dam breaks: 1.42 n0, 1.72 n0 with classic MPS).
         min_n_ratio: ... or when a fluid particle off the free surface, with neighbours, falls below this many
             n0 (a gas expanded far past what a gauge pressure above −p_atm allows under a linear EOS).
+        preconditioner: CG preconditioner (``jcmps.ppe.preconditioner``): ``"none"``; ``"jacobi"`` (the identity:
+            the scaled operator has a unit diagonal); ``"chebyshev"`` (a polynomial in the operator);
+            ``"multigrid"`` (one V-cycle of an aggregation multigrid on the neighbour cell grid).
+        chebyshev_degree, chebyshev_ratio: degree of the Chebyshev preconditioner and the ratio λ_max/λ_min of the
+            interval it inverts on.
+        smoother_degree, smoother_ratio: the multigrid's Chebyshev smoother (applied before and after the coarse
+            correction) and the ratio λ_max/λ_low of the upper part of the spectrum it damps.
+        multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely).
+        multigrid_float32: apply the V-cycle in single precision (half the memory traffic; CG, its residual and
+            the solution stay in double precision).
     """
 
     method: Literal["cg", "gmres"] = "cg"
@@ -147,9 +157,22 @@ class SolverOptions:
     stop_on_failure: bool = True
     max_n_ratio: float = 2.5
     min_n_ratio: float = 0.2
+    preconditioner: Literal["none", "jacobi", "chebyshev", "multigrid"] = "multigrid"
+    chebyshev_degree: int = 4
+    chebyshev_ratio: float = 30.0
+    smoother_degree: int = 1
+    smoother_ratio: float = 2.0
+    multigrid_coarsest: int = 256
+    multigrid_float32: bool = True
 
     def validate(self) -> None:
         _check_choice("solver.method", self.method, ("cg", "gmres"))
+        _check_choice("solver.preconditioner", self.preconditioner, ("none", "jacobi", "chebyshev", "multigrid"))
+        _check_range("solver.chebyshev_degree", self.chebyshev_degree, 1, 64)
+        _check_range("solver.chebyshev_ratio", self.chebyshev_ratio, 1.0, 1e8, low_open=True)
+        _check_range("solver.smoother_degree", self.smoother_degree, 1, 16)
+        _check_range("solver.smoother_ratio", self.smoother_ratio, 1.0, 1e4, low_open=True)
+        _check_range("solver.multigrid_coarsest", self.multigrid_coarsest, 1, 4096)
         _check_range("solver.tol", self.tol, 0.0, 1.0, low_open=True)
         _check_range("solver.max_iters", self.max_iters, 1, 10**7)
         _check_range("solver.max_n_ratio", self.max_n_ratio, 1.0, 1e6, low_open=True)

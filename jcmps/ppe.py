@@ -130,37 +130,78 @@ def _lineax_solver(opts: SolverOptions, atol):
     return lx.GMRES(rtol=0.0, atol=atol, max_steps=opts.max_iters, restart=50)
 
 
-def _solve_with(opts: SolverOptions, mv, b, y0):
+def _solve_with(opts: SolverOptions, mv, b, y0, precond=None):
     """Solve mv(y) = b with lineax to ‖b − Â y‖_∞ ≤ tol ‖b‖_∞ (a tolerance relative to this right-hand side).
 
     lineax stops only when both the residual and the last update of the unknown are below its tolerance; the
     update test would force convergence far past ``tol`` and defeat warm starts. Solving for z = y / c with the
     operator c Â (c = UPDATE_SCALE / tol) leaves the residual test unchanged and makes the update test inactive.
+    ``precond`` (r ↦ M r, symmetric positive definite) preconditions CG; a scalar factor on M changes nothing, so
+    the same M serves c Â.
     """
     bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(b)))
     atol = opts.tol * jnp.where(bmax > 0, bmax, 1.0)
     c = UPDATE_SCALE / opts.tol
     tags = (lx.symmetric_tag, lx.positive_semidefinite_tag) if opts.method == "cg" else ()
-    op = lx.FunctionLinearOperator(lambda z: c * mv(z), jax.ShapeDtypeStruct(b.shape, b.dtype), tags=tags)
-    sol = lx.linear_solve(op, b, _lineax_solver(opts, atol), options={"y0": y0 / c}, throw=False)
+    struct = jax.ShapeDtypeStruct(b.shape, b.dtype)
+    op = lx.FunctionLinearOperator(lambda z: c * mv(z), struct, tags=tags)
+    options = {"y0": y0 / c}
+    if precond is not None:
+        options["preconditioner"] = lx.FunctionLinearOperator(precond, struct, tags=tags)
+    sol = lx.linear_solve(op, b, _lineax_solver(opts, atol), options=options, throw=False)
     return c * sol.value, sol.stats["num_steps"]
+
+
+def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid_shape=None):
+    """The map r ↦ M r of ``opts.preconditioner`` for this system, or None (plain CG).
+
+    * ``"none"``, ``"jacobi"``: None. Â has a unit diagonal, so Jacobi is the identity.
+    * ``"chebyshev"``: the degree-``chebyshev_degree`` Chebyshev polynomial on [λ_max/``chebyshev_ratio``, λ_max],
+      λ_max the Gershgorin bound 1 + max_i Σ_j â_ij (``chebyshev``).
+    * ``"multigrid"``: one V-cycle of the cell-grid aggregation multigrid (``multigrid``, ``vcycle``); needs the
+      cell coordinates of every particle on the neighbour grid and the grid shape (without them: plain CG).
+
+    Every M is symmetric positive definite and built from stop-gradient values (it sets the convergence rate,
+    not the solution). GMRES runs unpreconditioned.
+    """
+    kind = opts.preconditioner
+    if kind in ("none", "jacobi") or opts.method != "cg":
+        return None
+    coef = jax.lax.stop_gradient(system.coef)
+    sys_ng = system._replace(coef=coef)
+    mv = lambda y: matvec(sys_ng, j, y)  # noqa: E731
+    if kind == "chebyshev":
+        lam = gershgorin(jnp.ones_like(system.rhs), jnp.sum(jnp.abs(coef), axis=1))
+        one = jnp.ones_like(system.rhs)
+        return lambda r: chebyshev(mv, one, r, lam, opts.chebyshev_ratio, opts.chebyshev_degree)
+    if cell_xy is None or grid_shape is None:  # a system without a cell grid (e.g. assembled by hand)
+        return None
+    dtype = jnp.float32 if opts.multigrid_float32 else coef.dtype
+    sys_p = sys_ng._replace(coef=coef.astype(dtype), rhs=system.rhs.astype(dtype))
+    mv_p = lambda y: matvec(sys_p, j, y)  # noqa: E731
+    mg = multigrid(sys_p, j, cell_xy, grid_shape, opts.multigrid_coarsest)
+    return lambda r: vcycle(mg, mv_p, r.astype(dtype), grid_shape, opts).astype(r.dtype)
 
 
 UPDATE_SCALE = 1e6
 SOLUTION_NAME = "ppe_solution"
 
 
-def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
-    """Solve the scaled PPE, warm-started from ``p_guess``; returns p = y / √D with iteration count and residual."""
+def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid_shape=None) -> PPESolution:
+    """Solve the scaled PPE, warm-started from ``p_guess``; returns p = y / √D with iteration count and residual.
+
+    ``cell_xy`` ((ix, iy) of every particle on the neighbour grid) and ``grid_shape`` are needed by the multigrid
+    preconditioner only (see ``preconditioner``)."""
+    precond = preconditioner(system, j, opts, cell_xy, grid_shape)
     mv = lambda y: matvec(system, j, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
 
     def forward(mv_, b):
-        return _solve_with(opts, mv_, b, y0)
+        return _solve_with(opts, mv_, b, y0, precond)
 
     def adjoint(mv_, b):
-        return _solve_with(opts, mv_, b, jnp.zeros_like(b))
+        return _solve_with(opts, mv_, b, jnp.zeros_like(b), precond)
 
     # Â is symmetric by construction (a_ij = a_ji, symmetric diagonal scaling): with CG the adjoint solve reuses
     # the forward matvec (gathers) instead of its autodiff transpose (scatter-adds, several times slower on CPU)
@@ -175,3 +216,192 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions) -> PPESolution:
     converged = rel <= 2 * opts.tol
     p = jnp.where(system.unknown, y / system.sqrt_diag, 0.0)
     return PPESolution(p=p, iters=iters, residual=rel, initial_residual=rel0, converged=converged)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Preconditioners (all symmetric positive definite linear maps, fixed for one solve, so CG stays valid)
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def chebyshev(mv, inv_diag, r, lam_max, ratio: float, degree: int):
+    """x = q(D⁻¹A) D⁻¹ r: ``degree`` steps of the Chebyshev iteration for A x = r from x = 0 on [λ_max/ratio, λ_max].
+
+    With θ = (b + a)/2, δ = (b − a)/2, σ = θ/δ, ρ_0 = 1/σ: d_0 = D⁻¹r/θ, x_1 = d_0, and for k ≥ 1
+    ρ_k = 1/(2σ − ρ_{k−1}), d_k = ρ_k ρ_{k−1} d_{k−1} + (2ρ_k/δ) D⁻¹(r − A x_k), x_{k+1} = x_k + d_k.
+    The error polynomial is 1 − λ q(λ) = T_m((b + a − 2λ)/(b − a)) / T_m(σ), below 1 in modulus on (0, b], so
+    q(λ) > 0 there: with b ≥ λ_max(D⁻¹A) (a Gershgorin bound) the map r ↦ x is symmetric positive definite
+    for any a in (0, b), which is what a CG preconditioner needs. Used as the polynomial preconditioner (a
+    small a: an approximate inverse) and as the multigrid smoother (a = b/ratio with ratio ~ 4-8: it damps the
+    upper part of the spectrum).
+    """
+    b = lam_max
+    a = lam_max / ratio
+    theta, delta = 0.5 * (b + a), 0.5 * (b - a)
+    sigma = theta / delta
+    rho = 1.0 / sigma
+    d = inv_diag * r / theta
+    x = d
+    for _ in range(degree - 1):
+        rho_new = 1.0 / (2.0 * sigma - rho)
+        d = rho_new * rho * d + (2.0 * rho_new / delta) * inv_diag * (r - mv(x))
+        x = x + d
+        rho = rho_new
+    return x
+
+
+def gershgorin(diag, offdiag_abs_rowsum):
+    """Upper bound max_i (1 + Σ_j |A_ij|/A_ii) on the spectrum of D⁻¹A (D = diag A)."""
+    return jnp.max(1.0 + offdiag_abs_rowsum / diag)
+
+
+_OFFSETS = tuple((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1))
+
+
+class StencilLevel(NamedTuple):
+    """A coarse operator on a (nx, ny) grid of aggregates: ``stencil[x, y, a + 1, b + 1]`` couples aggregate
+    (x, y) to (x + a, y + b). Empty aggregates carry an identity row."""
+
+    stencil: jax.Array  # (nx, ny, 3, 3)
+    inv_diag: jax.Array  # (nx, ny)
+    lam_max: jax.Array  # () Gershgorin bound of D⁻¹A
+
+
+def stencil_matvec(stencil, u):
+    """(A u)[x, y] = Σ_{a,b ∈ {−1,0,1}} A[x, y, a, b] u[x + a, y + b] (zero outside the grid)."""
+    nx, ny = u.shape
+    up = jnp.pad(u, 1)
+    out = jnp.zeros_like(u)
+    for a in range(3):
+        for b in range(3):
+            out = out + stencil[:, :, a, b] * up[a:a + nx, b:b + ny]
+    return out
+
+
+def _stencil_level(stencil) -> StencilLevel:
+    """Identity rows on empty aggregates, the inverse diagonal and the Gershgorin bound."""
+    diag = stencil[:, :, 1, 1]
+    empty = diag <= 0
+    stencil = jnp.where(empty[:, :, None, None], 0.0, stencil)
+    stencil = stencil.at[:, :, 1, 1].set(jnp.where(empty, 1.0, diag))
+    diag = stencil[:, :, 1, 1]
+    offsum = jnp.sum(jnp.abs(stencil), axis=(2, 3)) - jnp.abs(diag)
+    return StencilLevel(stencil, 1.0 / diag, gershgorin(diag, offsum))
+
+
+def coarsen_stencil(stencil):
+    """Galerkin Pᵀ A P for aggregates of 2 × 2 cells (P piecewise constant): a 9-point stencil stays 9-point.
+
+    A_c[X, Y; A, B] = Σ over fine (x, y) in (X, Y) and offsets (a, b) with ((x + a) // 2 − X, (y + b) // 2 − Y) =
+    (A, B) of A[x, y; a, b]."""
+    nx, ny = stencil.shape[:2]
+    cx, cy = (nx + 1) // 2, (ny + 1) // 2
+    x = jnp.arange(nx)[:, None, None, None]
+    y = jnp.arange(ny)[None, :, None, None]
+    a = jnp.arange(-1, 2)[None, None, :, None]
+    b = jnp.arange(-1, 2)[None, None, None, :]
+    ox = (x + a) // 2 - x // 2 + 1
+    oy = (y + b) // 2 - y // 2 + 1
+    shape = (nx, ny, 3, 3)
+    target = ((jnp.broadcast_to(x // 2, shape) * cy + jnp.broadcast_to(y // 2, shape)) * 3
+              + jnp.broadcast_to(ox, shape)) * 3 + jnp.broadcast_to(oy, shape)
+    out = jax.ops.segment_sum(stencil.reshape(-1), target.reshape(-1), num_segments=cx * cy * 9)
+    return out.reshape(cx, cy, 3, 3)
+
+
+def restrict2(u):
+    """Pᵀ u for 2 × 2 aggregates: sums of the four fine values (grid padded to even sizes)."""
+    nx, ny = u.shape
+    u = jnp.pad(u, ((0, nx % 2), (0, ny % 2)))
+    return u.reshape(u.shape[0] // 2, 2, u.shape[1] // 2, 2).sum(axis=(1, 3))
+
+
+def prolong2(u, shape):
+    """P u for 2 × 2 aggregates: each fine cell takes its aggregate's value."""
+    return jnp.repeat(jnp.repeat(u, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]
+
+
+class Multigrid(NamedTuple):
+    """Aggregation multigrid hierarchy of one scaled PPE system (see ``multigrid``)."""
+
+    cell: jax.Array  # (N,) aggregate (cell) of each unknown row; n_cells for other rows
+    lam_max: jax.Array  # Gershgorin bound of the fine operator
+    levels: tuple  # StencilLevel per coarse level, finest first
+    coarse_factor: jax.Array  # Cholesky factor of the coarsest operator (dense)
+
+
+def multigrid(system: PPESystem, j, cell_xy, shape: tuple[int, int], coarsest: int) -> Multigrid:
+    """Build the hierarchy: level 1 aggregates the unknown particles by cell of the neighbour grid (P_1 is 1 on
+    (i, cell(i))), A_1 = P_1ᵀ Â P_1 is a 9-point stencil on the cell grid because every neighbour lies in one of the
+    3 × 3 cells around its particle; further levels aggregate 2 × 2 cells (``coarsen_stencil``) until at most
+    ``coarsest`` aggregates remain, where the operator is factorised densely.
+
+    The hierarchy depends on the matrix only through stop-gradient values: it changes how fast CG converges,
+    not what it converges to, so it carries no derivative.
+    """
+    coef = jax.lax.stop_gradient(system.coef)
+    unknown = system.unknown
+    nx, ny = shape
+    ix, iy = cell_xy
+    n_cells = nx * ny
+    cell = jnp.where(unknown, ix * ny + iy, n_cells)
+    # A_1[I, I + o] = (# unknowns in I) δ_o0 − Σ_{i ∈ I, j ∈ I + o} â_ij
+    ox = ix[j] - ix[:, None] + 1
+    oy = iy[j] - iy[:, None] + 1
+    # one scatter-add of the pair coefficients into (cell, offset) slots
+    seg = jnp.where(unknown[:, None] & (coef != 0), cell[:, None] * 9 + ox * 3 + oy, n_cells * 9)
+    a1 = -jax.ops.segment_sum(coef.reshape(-1), seg.reshape(-1), num_segments=n_cells * 9 + 1)[:-1]
+    count = jax.ops.segment_sum(unknown.astype(coef.dtype), cell, num_segments=n_cells + 1)[:-1]
+    a1 = a1.reshape(nx, ny, 3, 3).at[:, :, 1, 1].add(count.reshape(nx, ny))
+    levels = [_stencil_level(a1)]
+    while levels[-1].stencil.shape[0] * levels[-1].stencil.shape[1] > coarsest:
+        levels.append(_stencil_level(coarsen_stencil(levels[-1].stencil)))
+    last = levels[-1].stencil
+    cx, cy = last.shape[:2]
+    # dense coarsest operator: row (x, y), column (x + a, y + b)
+    xs = jnp.arange(cx)[:, None, None, None]
+    ys = jnp.arange(cy)[None, :, None, None]
+    a = jnp.arange(-1, 2)[None, None, :, None]
+    b = jnp.arange(-1, 2)[None, None, None, :]
+    tx, ty = xs + a, ys + b
+    ok = (tx >= 0) & (tx < cx) & (ty >= 0) & (ty < cy)
+    shape4 = (cx, cy, 3, 3)
+    row = jnp.broadcast_to(xs * cy + ys, shape4)
+    col = jnp.where(ok, tx * cy + ty, 0)
+    dense = jnp.zeros((cx * cy, cx * cy), coef.dtype).at[row.reshape(-1), col.reshape(-1)].add(
+        jnp.where(ok, last, 0.0).reshape(-1))
+    factor = jnp.linalg.cholesky(dense)
+    lam = gershgorin(jnp.ones_like(system.rhs), jnp.sum(jnp.abs(coef), axis=1))
+    return Multigrid(cell=cell, lam_max=lam, levels=tuple(levels), coarse_factor=factor)
+
+
+def vcycle(mg: Multigrid, mv, r, shape: tuple[int, int], opts: SolverOptions):
+    """One symmetric V-cycle x = B r: Chebyshev pre-smoothing, coarse correction, the same post-smoothing.
+
+    Pre- and post-smoother are the same polynomial in A and the coarsest solve is exact, so B is symmetric; it
+    is positive definite because the smoother's error polynomial stays below 1 in modulus (see ``chebyshev``)."""
+    nx, ny = shape
+    deg, ratio = opts.smoother_degree, opts.smoother_ratio
+
+    def smooth(mv_, inv_diag, lam, rhs, x=None):
+        if x is None:  # from x = 0: no residual to form
+            return chebyshev(mv_, inv_diag, rhs, lam, ratio, deg)
+        return x + chebyshev(mv_, inv_diag, rhs - mv_(x), lam, ratio, deg)
+
+    def level(k, rc):
+        if k == len(mg.levels) - 1:
+            flat = jax.scipy.linalg.cho_solve((mg.coarse_factor, True), rc.reshape(-1))
+            return flat.reshape(rc.shape)
+        lv = mg.levels[k]
+        amv = lambda u: stencil_matvec(lv.stencil, u)  # noqa: E731
+        x = smooth(amv, lv.inv_diag, lv.lam_max, rc)
+        xc = level(k + 1, restrict2(rc - amv(x)))
+        x = x + prolong2(xc, rc.shape)
+        return smooth(amv, lv.inv_diag, lv.lam_max, rc, x)
+
+    one = jnp.ones_like(r)
+    x = smooth(mv, one, mg.lam_max, r)
+    res = r - mv(x)
+    rc = jax.ops.segment_sum(res, mg.cell, num_segments=nx * ny + 1)[:-1].reshape(nx, ny)
+    xc = level(0, rc)
+    x = x + jnp.where(mg.cell < nx * ny, xc.reshape(-1)[jnp.minimum(mg.cell, nx * ny - 1)], 0.0)
+    return smooth(mv, one, mg.lam_max, r, x)

@@ -238,7 +238,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             pairs, model.re_ppe, member
         )
     system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt)
-    sol = ppe.solve(system, pairs.j, state.p, model.solver)
+    cells = neighbors.cell_coords(pos_star, model.grid)  # aggregates of the multigrid preconditioner
+    sol = ppe.solve(system, pairs.j, state.p, model.solver, cells, model.grid.shape)
     p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
 
     # 6. projection
