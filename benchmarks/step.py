@@ -2,7 +2,7 @@
 
 Usage::
 
-    python3 benchmarks/step.py [--sizes 4000,16000,64000] [--steps N] [--quick]
+    python3 benchmarks/step.py [--sizes 4000,16000,64000] [--steps N] [--repeats R] [--quick]
 
 Prints one JSON object per line on stdout, one line per requested size (progress goes to stderr). For each size:
 
@@ -16,7 +16,13 @@ Prints one JSON object per line on stdout, one line per requested size (progress
 3. **Chunk timing.** ``run_chunk`` is compiled ahead of time (``compile_s``), run once as a warm-up chunk, then a
    second chunk from the same state is timed with ``jax.block_until_ready``: ``ms_per_step`` is its mean. The
    measured steps use the scene's own Courant number (0.1), not the spin-up one.
-4. **Warm start.** The same chunk is run with ``solver.warm_start = false``: ``cg_iters_cold_mean``.
+4. **Preconditioner and warm start.** The same chunk is run three more times from the same state: warm-started
+   without preconditioner (``ms_per_step_plain``, ``cg_iters_plain_mean``; its probe pressures against the
+   preconditioned chunk's give ``probe_max_rel_diff``, relative to the largest probe pressure), cold
+   (``solver.warm_start = false``) without preconditioner (``cg_iters_cold_mean``, the issue's reference count)
+   and cold with the preconditioner (``cg_iters_cold_precond_mean``). ``iters_ratio`` = ``cg_iters_mean`` /
+   ``cg_iters_cold_mean``; ``speedup_vs_plain`` = ``ms_per_step_plain`` / ``ms_per_step``. The timed chunks are
+   interleaved (preconditioned, plain, preconditioned, plain, ...) ``--repeats`` times and the best of each kept.
 5. **Split.** One step on the measured state is cut into three separately compiled phases: (a) the neighbour
    build at the predicted positions, (b) everything else in ``jcmps.step.step`` (prediction, pair geometry,
    viscosity, number densities and free surface, sources, ``ppe.assemble``, projection with the gradient,
@@ -24,6 +30,25 @@ Prints one JSON object per line on stdout, one line per requested size (progress
    package's own ``step`` traced with ``neighbors.build`` and ``ppe.solve`` replaced by functions that return the
    results of (a) and (c), so the split follows ``step`` exactly rather than a copy of it. Each phase reports the
    median of repeated calls.
+6. **Bandwidth.** ``ppe.matvec`` on the measured system (best of repeated jitted calls) against a STREAM-like
+   triad a = b + s c on float64 arrays of ``--stream-mb`` MiB each, measured in the same run: ``matvec_gbs`` counts
+   the bytes the product must move, 12 N K + 16 N (â_ij in float64, j as int32, y and the result),
+   ``stream_gbs`` counts 3 arrays per triad, ``bandwidth_frac`` = their ratio. ``coef_fill`` is the fraction of the
+   N K slots that hold a non-zero â_ij (the rest is list padding and dummy neighbours).
+7. **Peer.** The MPS-Basic per-step time (2 threads, ``peers/mps_basic_summary.json``) at this particle count,
+   interpolated log-log between its measured sizes (627 to 23865 particles) and extrapolated with the last
+   segment's exponent beyond them (``peer_extrapolated``): ``peer_ms_per_step``, ``peer_ratio`` = peer / jcmps.
+   The peer's dam break (1.0 m tank, 0.25 m × 0.5 m column) is not the same geometry as this one: equal particle
+   count, not equal work.
+
+8. **Density tolerance.** One more warm chunk with ``solver.density_tol = --density-tol`` (the solve may stop once
+   the residual, as a one-step density error, is below it; ``jcmps.ppe.tolerance``): ``cg_iters_density_tol_mean``,
+   ``ms_per_step_density_tol`` (one chunk, not interleaved), ``density_tol_probe_max_rel_diff`` against the plain
+   chunk.
+
+After the sizes, one summary line: ``scaling_exponent``, the least-squares slope of log ``ms_per_step`` against log
+``n_particles`` over the sizes measured, and ``compile_s`` of the full two-phase step (``run_chunk`` of
+``--two-phase-scene``, multiphase on, at its default resolution; ``--two-phase-scene none`` skips it).
 
 Fields besides those named above: ``requested_size``; ``split_sum_ms`` and ``solve_frac`` (solve / split sum);
 ``split_cg_iters``, the iterations of the split's solve (the split is one step, ``ms_per_step`` a chunk mean);
@@ -39,6 +64,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -188,7 +214,7 @@ def replaced(build, solve):
 def phase_inputs(state, phys, model: Model):
     """The arguments that ``step`` passes to ``neighbors.build`` and ``ppe.solve`` on this state.
 
-    Returns (pos_star, active, system, j, p_guess) as concrete arrays.
+    Returns (pos_star, active, system, j, p_guess, cell coordinates, grid shape) as concrete arrays.
     """
     real_build, real_solve = neighbors.build, ppe.solve
 
@@ -245,20 +271,89 @@ def median_ms(fn, *args, min_repeats: int = 3, max_repeats: int = 20, min_total_
 
 def split_step(state, phys, model: Model) -> dict:
     """Per-phase times [ms] of one step on ``state`` and the CG iterations of its solve."""
-    pos_star, active, system, j, p_guess = phase_inputs(state, phys, model)
+    pos_star, active, system, j, p_guess, cells, _ = phase_inputs(state, phys, model)
     build = jax.jit(neighbors.build, static_argnums=(2, 3))
-    solve = jax.jit(ppe.solve, static_argnums=(3,))
+    solve = jax.jit(ppe.solve, static_argnums=(3, 5))
     nl = build(pos_star, active, model.grid, model.re_max)
-    sol = solve(system, j, p_guess, model.solver)
+    sol = solve(system, j, p_guess, model.solver, cells, model.grid.shape)
     ops = operators_phase(model, nl, sol)
     with replaced(lambda *_, **__: nl, lambda *_: sol):  # in force should ops ever retrace
         t_ops = median_ms(ops, state, phys, nl, sol)
     split = {
         "neighbors": median_ms(build, pos_star, active, model.grid, model.re_max),
         "operators": t_ops,
-        "solve": median_ms(solve, system, j, p_guess, model.solver),
+        "solve": median_ms(solve, system, j, p_guess, model.solver, cells, model.grid.shape),
     }
     return {"split_ms": split, "split_cg_iters": int(sol.iters)}
+
+
+def with_solver(model: Model, **changes) -> Model:
+    """``model`` with solver options changed."""
+    return dataclasses.replace(model, solver=dataclasses.replace(model.solver, **changes))
+
+
+def best_seconds(fn, *args, repeats: int = 20) -> float:
+    """Best wall time of ``fn(*args)`` over ``repeats`` calls after one untimed call."""
+    jax.block_until_ready(fn(*args))
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bandwidth(state, phys, model: Model, args) -> dict:
+    """The PPE matvec's achieved bandwidth against a triad measured now (see the module docstring, item 6)."""
+    _, _, system, j, _, *_ = phase_inputs(state, phys, model)
+    n, k = j.shape
+    mv = jax.jit(ppe.matvec)
+    y = system.rhs
+    t_mv = best_seconds(mv, system, j, y)
+    mv_bytes = 12 * n * k + 16 * n
+    m = int(args.stream_mb * 2**20 // 8)
+    b, c = jnp.ones(m), jnp.full(m, 2.0)
+    triad = jax.jit(lambda b, c: b + 3.0 * c)
+    t_tr = best_seconds(triad, b, c)
+    mv_gbs, tr_gbs = mv_bytes / t_mv / 1e9, 3 * 8 * m / t_tr / 1e9
+    return {"matvec_ms": 1e3 * t_mv, "matvec_bytes": mv_bytes, "matvec_gbs": mv_gbs, "stream_gbs": tr_gbs,
+            "bandwidth_frac": mv_gbs / tr_gbs, "coef_fill": float(jnp.mean(system.coef != 0)),
+            "neighbor_width": k}
+
+
+def peer_ms_per_step(n_particles: int, peers_dir: str) -> dict:
+    """MPS-Basic's 2-thread ms per step at ``n_particles``, log-log interpolated (see item 7); {} without data."""
+    path = os.path.join(peers_dir, "mps_basic_summary.json")
+    if not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        cases = json.load(f)["cases"]
+    by_n = {}
+    for c in cases:  # one figure per size: the full-length run (endTime >= 0.38 s), the fastest if several
+        n = c["fluid"] + c["wall"] + c["dummy"]
+        by_n[n] = min(by_n.get(n, math.inf), c["ms_per_step_2thr"])
+    ns = np.array(sorted(by_n), float)
+    ts = np.array([by_n[n] for n in sorted(by_n)], float)
+    x = math.log(n_particles)
+    lx, lt = np.log(ns), np.log(ts)
+    if x <= lx[-1]:
+        t = float(np.exp(np.interp(x, lx, lt)))
+    else:
+        slope = (lt[-1] - lt[-2]) / (lx[-1] - lx[-2])
+        t = float(np.exp(lt[-1] + slope * (x - lx[-1])))
+    return {"peer": "MPS-Basic 2 threads", "peer_ms_per_step": t, "peer_extrapolated": bool(x > lx[-1]),
+            "peer_largest_n": int(ns[-1])}
+
+
+def two_phase_compile_s(scene: str) -> dict:
+    """Compile time of ``run_chunk`` for a multiphase scene at its default resolution."""
+    sim = Simulation(load_config(scene, ["run.progress=false"]))
+    if not sim.model.scheme.multiphase:
+        raise SystemExit(f"--two-phase-scene {scene} is not a multiphase scene")
+    t0 = time.perf_counter()
+    run_chunk.lower(sim.state, sim.physics, sim.model, sim.config.run.chunk_steps).compile()
+    return {"two_phase_scene": scene, "n_particles": sim.n_particles, "compile_s": time.perf_counter() - t0,
+            "chunk_steps": sim.config.run.chunk_steps, "preconditioner": sim.model.solver.preconditioner}
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -275,16 +370,43 @@ def bench_size(k: int, steps: int, args) -> dict:
     phys, courant, dt = measurement_physics(sim)
 
     model, compile_s = warm_chunk(state, phys, model, steps)
-    log(f"  compile {compile_s:.1f} s, warm-up chunk done")
-    seconds, rec = timed_chunk(state, phys, model, steps)
-    log(f"  timed chunk: {1e3 * seconds / steps:.1f} ms/step, {np.mean(rec.cg_iters):.0f} CG iterations")
-    _, rec_cold = timed_chunk(state, phys, cold_model(model), steps)
-    log(f"  cold chunk: {np.mean(rec_cold.cg_iters):.0f} CG iterations")
+    plain = with_solver(model, preconditioner="none")
+    compile_chunk(state, phys, plain, steps)
+    _, rec_plain = timed_chunk(state, phys, plain, steps)  # warm-up of the plain chunk
+    log(f"  compile {compile_s:.1f} s, warm-up chunks done")
+    seconds, seconds_plain = math.inf, math.inf
+    for _ in range(args.repeats):  # interleaved, best of each
+        t, rec = timed_chunk(state, phys, model, steps)
+        seconds = min(seconds, t)
+        t, rec_plain = timed_chunk(state, phys, plain, steps)
+        seconds_plain = min(seconds_plain, t)
+    log(f"  timed chunk: {1e3 * seconds / steps:.1f} ms/step, {np.mean(rec.cg_iters):.0f} CG iterations; "
+        f"plain: {1e3 * seconds_plain / steps:.1f} ms/step, {np.mean(rec_plain.cg_iters):.0f}")
+    _, rec_cold = timed_chunk(state, phys, cold_model(plain), steps)
+    _, rec_cold_pre = timed_chunk(state, phys, cold_model(model), steps)
+    log(f"  cold chunks: {np.mean(rec_cold.cg_iters):.0f} CG iterations plain, "
+        f"{np.mean(rec_cold_pre.cg_iters):.0f} preconditioned")
+    dens = {}
+    if args.density_tol > 0:
+        loose = with_solver(model, density_tol=args.density_tol)
+        compile_chunk(state, phys, loose, steps)
+        t_loose, rec_loose = timed_chunk(state, phys, loose, steps)
+        dens = {"density_tol": args.density_tol, "cg_iters_density_tol_mean": float(np.mean(rec_loose.cg_iters)),
+                "ms_per_step_density_tol": 1e3 * t_loose / steps,
+                "density_tol_probe_max_rel_diff": float(np.max(np.abs(rec_loose.probes - rec_plain.probes)))
+                / max(float(np.max(np.abs(rec_plain.probes))), 1e-300)}
+        log(f"  density_tol {args.density_tol:g}: {dens['cg_iters_density_tol_mean']:.0f} CG iterations")
     split = split_step(state, phys, model)
     total = sum(split["split_ms"].values())
     log(f"  split: {', '.join(f'{n} {v:.1f}' for n, v in split['split_ms'].items())} ms")
+    bw = bandwidth(state, phys, model, args)
+    log(f"  matvec {bw['matvec_gbs']:.1f} GB/s, triad {bw['stream_gbs']:.1f} GB/s")
 
     warm_iters, cold_iters = float(np.mean(rec.cg_iters)), float(np.mean(rec_cold.cg_iters))
+    p_scale = float(np.max(np.abs(rec_plain.probes))) if rec_plain.probes.size else 0.0
+    probe_diff = float(np.max(np.abs(rec.probes - rec_plain.probes))) / p_scale if p_scale > 0 else 0.0
+    ms = 1e3 * seconds / steps
+    peer = peer_ms_per_step(sim.n_particles, args.peers)
     return {
         "scene": SCENE,
         "n_particles": sim.n_particles,
@@ -296,17 +418,28 @@ def bench_size(k: int, steps: int, args) -> dict:
         "spinup_steps": int(state.step),
         "spinup_courant": args.spinup_courant,
         "steps": steps,
-        "ms_per_step": 1e3 * seconds / steps,
+        "preconditioner": model.solver.preconditioner,
+        "tol": model.solver.tol,
+        "ms_per_step": ms,
+        "ms_per_step_plain": 1e3 * seconds_plain / steps,
+        "speedup_vs_plain": seconds_plain / seconds,
         "compile_s": compile_s,
         "cg_iters_mean": warm_iters,
+        "cg_iters_plain_mean": float(np.mean(rec_plain.cg_iters)),
         "cg_iters_cold_mean": cold_iters,
-        "warm_over_cold": warm_iters / cold_iters,
+        "cg_iters_cold_precond_mean": float(np.mean(rec_cold_pre.cg_iters)),
+        "iters_ratio": warm_iters / cold_iters,
+        "probe_max_rel_diff": probe_diff,
+        **dens,
+        **bw,
+        **peer,
+        "peer_ratio": peer["peer_ms_per_step"] / ms if peer else None,
         "initial_residual_mean": float(np.mean(rec.initial_residual)),
         **split,
         "split_sum_ms": total,
         "solve_frac": split["split_ms"]["solve"] / total,
-        "converged": bool(np.all(rec.converged) and np.all(rec_cold.converged)),
-        "finite": bool(np.all(rec.finite) and np.all(rec_cold.finite)),
+        "converged": bool(all(np.all(r.converged) for r in (rec, rec_plain, rec_cold, rec_cold_pre))),
+        "finite": bool(all(np.all(r.finite) for r in (rec, rec_plain, rec_cold, rec_cold_pre))),
         "grid": {"cell_capacity": model.grid.cell_capacity, "max_neighbors": model.grid.max_neighbors},
         "device": jax.devices()[0].device_kind,
         "jax": jax.__version__,
@@ -320,6 +453,8 @@ def rounded(value):
         return float(f"{value:.4g}")
     if isinstance(value, dict):
         return {k: rounded(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [rounded(v) for v in value]
     return value
 
 
@@ -333,6 +468,14 @@ def parse_args(argv=None):
     parser.add_argument("--spinup-time", type=float, default=0.15, help="simulated spin-up time [s]")
     parser.add_argument("--spinup-steps", type=int, default=200, help="cap on the spin-up steps")
     parser.add_argument("--spinup-courant", type=float, default=0.2, help="Courant number of the spin-up")
+    parser.add_argument("--repeats", type=int, default=2, help="interleaved timed chunks per variant (best kept)")
+    parser.add_argument("--density-tol", type=float, default=1e-6,
+                        help="also run a chunk with this solver.density_tol (0: skip)")
+    parser.add_argument("--stream-mb", type=float, default=256.0, help="MiB per array of the bandwidth triad")
+    parser.add_argument("--peers", default=os.path.join(os.path.dirname(os.environ.get(
+        "JCMPS_DATA", "/work/shared/data").rstrip("/")), "peers"), help="folder of the peer figures")
+    parser.add_argument("--two-phase-scene", default="dam_break_air",
+                        help="multiphase scene whose full step's compile time is reported (none: skip)")
     args = parser.parse_args(argv)
     args.sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     if args.quick:
@@ -361,6 +504,20 @@ def main(argv=None) -> None:
             done[k]["bench_s"] = time.perf_counter() - t0
             log(f"  size {size} took {done[k]['bench_s']:.1f} s")
         print(json.dumps(rounded({"requested_size": size, **done[k]})), flush=True)
+    summary = {"summary": True, "sizes": [r["n_particles"] for r in done.values()],
+               "ms_per_step": [r["ms_per_step"] for r in done.values()]}
+    if len(done) >= 2:
+        n = np.log([r["n_particles"] for r in done.values()])
+        t = np.log([r["ms_per_step"] for r in done.values()])
+        summary["scaling_exponent"] = float(np.polyfit(n, t, 1)[0])
+        t_plain = np.log([r["ms_per_step_plain"] for r in done.values()])
+        summary["scaling_exponent_plain"] = float(np.polyfit(n, t_plain, 1)[0])
+    summary["peer_ratio"] = [r.get("peer_ratio") for r in done.values()]
+    if args.two_phase_scene != "none":
+        log(f"compiling the two-phase step of {args.two_phase_scene}")
+        summary["two_phase"] = two_phase_compile_s(args.two_phase_scene)
+        summary["compile_s"] = summary["two_phase"]["compile_s"]
+    print(json.dumps(rounded(summary)), flush=True)
 
 
 if __name__ == "__main__":

@@ -146,8 +146,11 @@ class SolverOptions:
         smoother_degree, smoother_ratio: the multigrid's Chebyshev smoother (applied before and after the coarse
             correction) and the ratio λ_max/λ_low of the upper part of the spectrum it damps.
         multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely).
+        density_tol: with ε > 0, the solve may also stop once the residual, as a one-step number-density error
+            Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even above ``tol``; 0: off.
         multigrid_float32: apply the V-cycle in single precision (half the memory traffic; CG, its residual and
-            the solution stay in double precision).
+            the solution stay in double precision; the solution is then a less smooth function of the parameters
+            within the tolerance, which finite-difference checks at tight tolerances notice).
     """
 
     method: Literal["cg", "gmres"] = "cg"
@@ -163,7 +166,8 @@ class SolverOptions:
     smoother_degree: int = 1
     smoother_ratio: float = 2.0
     multigrid_coarsest: int = 256
-    multigrid_float32: bool = True
+    multigrid_float32: bool = False
+    density_tol: float = 0.0
 
     def validate(self) -> None:
         _check_choice("solver.method", self.method, ("cg", "gmres"))
@@ -173,6 +177,7 @@ class SolverOptions:
         _check_range("solver.smoother_degree", self.smoother_degree, 1, 16)
         _check_range("solver.smoother_ratio", self.smoother_ratio, 1.0, 1e4, low_open=True)
         _check_range("solver.multigrid_coarsest", self.multigrid_coarsest, 1, 4096)
+        _check_range("solver.density_tol", self.density_tol, 0.0, 0.1)
         _check_range("solver.tol", self.tol, 0.0, 1.0, low_open=True)
         _check_range("solver.max_iters", self.max_iters, 1, 10**7)
         _check_range("solver.max_n_ratio", self.max_n_ratio, 1.0, 1e6, low_open=True)

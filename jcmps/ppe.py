@@ -44,12 +44,15 @@ class PPESystem(NamedTuple):
         sqrt_diag: (N,) √D_i (1 on non-unknown rows).
         rhs: (N,) b̂.
         unknown: (N,) bool, rows solved for.
+        density_scale: () max over unknown rows of Δt² √D_i: a scaled residual r̂ bounds the one-step number-density
+            error it leaves by |δn_i/n0| ≲ Δt² |r_i| = Δt² √D_i |r̂_i| ≤ density_scale ‖r̂‖_∞ (see ``tolerance``).
     """
 
     coef: jax.Array
     sqrt_diag: jax.Array
     rhs: jax.Array
     unknown: jax.Array
+    density_scale: jax.Array | float = 0.0
 
 
 class PPESolution(NamedTuple):
@@ -116,7 +119,27 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt) -> PPES
     coef = jnp.where(both, a / (sqrt_diag[:, None] * sqrt_diag[j]), 0.0)
     b = source / dt + kappa * p_old / dt**2
     rhs = jnp.where(unknown, b / sqrt_diag, 0.0)
-    return PPESystem(coef=coef, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown)
+    density_scale = dt**2 * jnp.max(jnp.where(unknown, sqrt_diag, 0.0))
+    return PPESystem(coef=coef, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown, density_scale=density_scale)
+
+
+def tolerance(system: PPESystem, opts: SolverOptions, b=None):
+    """Absolute stopping threshold on ‖b̂ − Â y‖_∞: tol ‖b̂‖_∞, or, with ``density_tol`` ε > 0, the larger of that and
+    ε / max_i(Δt² √D_i).
+
+    The unscaled residual r_i = √D_i r̂_i [1/s²] is an error Δt r_i in the velocity divergence that the projection
+    leaves (the PPE is Δt ∇·u^{k+1} = Δt(∇·u* − Δt ∇·(∇p/ρ)), so that a residual r_i leaves Δt r_i), hence a
+    one-step number-density error |δn_i/n0| ≈ Δt² |r_i|. Stopping at ‖r̂‖_∞ ≤ ε / max_i(Δt² √D_i) bounds that error
+    by ε at every particle: a relative density error per step ε, far below the percent-level density deviations
+    that the scheme tolerates (free surface at n < 0.97 n0) and that ECS corrects.
+    """
+    b = system.rhs if b is None else b
+    bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(b)))
+    atol = opts.tol * jnp.where(bmax > 0, bmax, 1.0)
+    if opts.density_tol > 0:
+        scale = jax.lax.stop_gradient(jnp.asarray(system.density_scale))
+        atol = jnp.maximum(atol, jnp.where(scale > 0, opts.density_tol / scale, 0.0))
+    return atol
 
 
 def matvec(system: PPESystem, j, y):
@@ -130,7 +153,7 @@ def _lineax_solver(opts: SolverOptions, atol):
     return lx.GMRES(rtol=0.0, atol=atol, max_steps=opts.max_iters, restart=50)
 
 
-def _solve_with(opts: SolverOptions, mv, b, y0, precond=None):
+def _solve_with(opts: SolverOptions, mv, b, y0, precond=None, atol=None):
     """Solve mv(y) = b with lineax to ‖b − Â y‖_∞ ≤ tol ‖b‖_∞ (a tolerance relative to this right-hand side).
 
     lineax stops only when both the residual and the last update of the unknown are below its tolerance; the
@@ -139,8 +162,9 @@ def _solve_with(opts: SolverOptions, mv, b, y0, precond=None):
     ``precond`` (r ↦ M r, symmetric positive definite) preconditions CG; a scalar factor on M changes nothing, so
     the same M serves c Â.
     """
-    bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(b)))
-    atol = opts.tol * jnp.where(bmax > 0, bmax, 1.0)
+    if atol is None:
+        bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(b)))
+        atol = opts.tol * jnp.where(bmax > 0, bmax, 1.0)
     c = UPDATE_SCALE / opts.tol
     tags = (lx.symmetric_tag, lx.positive_semidefinite_tag) if opts.method == "cg" else ()
     struct = jax.ShapeDtypeStruct(b.shape, b.dtype)
@@ -197,8 +221,10 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
 
+    atol = tolerance(system, opts)
+
     def forward(mv_, b):
-        return _solve_with(opts, mv_, b, y0, precond)
+        return _solve_with(opts, mv_, b, y0, precond, atol)
 
     def adjoint(mv_, b):
         return _solve_with(opts, mv_, b, jnp.zeros_like(b), precond)
@@ -213,7 +239,7 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid
     bmax = jnp.where(bmax > 0, bmax, 1.0)
     rel = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs - mv(y)))) / bmax
     rel0 = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs - mv(y0)))) / bmax
-    converged = rel <= 2 * opts.tol
+    converged = rel * bmax <= 2 * atol
     p = jnp.where(system.unknown, y / system.sqrt_diag, 0.0)
     return PPESolution(p=p, iters=iters, residual=rel, initial_residual=rel0, converged=converged)
 
