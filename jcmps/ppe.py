@@ -204,6 +204,8 @@ def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid
     sys_p = sys_ng._replace(coef=coef.astype(dtype), rhs=system.rhs.astype(dtype))
     mv_p = lambda y: matvec(sys_p, j, y)  # noqa: E731
     mg = multigrid(sys_p, j, cell_xy, grid_shape, opts.multigrid_coarsest)
+    # built once per solve: keep XLA from fusing (recomputing) parts of the setup inside the CG loop
+    mg = jax.lax.optimization_barrier(mg)
     return lambda r: vcycle(mg, mv_p, r.astype(dtype), grid_shape, opts).astype(r.dtype)
 
 
