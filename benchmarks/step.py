@@ -18,7 +18,8 @@ Prints one JSON object per line on stdout, one line per requested size (progress
    measured steps use the scene's own Courant number (0.1), not the spin-up one.
 4. **Preconditioner and warm start.** The same chunk is run three more times from the same state: warm-started
    without preconditioner (``ms_per_step_plain``, ``cg_iters_plain_mean``; its probe pressures against the
-   preconditioned chunk's give ``probe_max_rel_diff``, relative to the largest probe pressure), cold
+   preconditioned chunk's give ``probe_max_rel_diff``, relative to the largest probe pressure, and the final
+   pressure fields ``p_max_rel_diff``, relative to the largest pressure), cold
    (``solver.warm_start = false``) without preconditioner (``cg_iters_cold_mean``, the issue's reference count)
    and cold with the preconditioner (``cg_iters_cold_precond_mean``). ``iters_ratio`` = ``cg_iters_mean`` /
    ``cg_iters_cold_mean``; ``speedup_vs_plain`` = ``ms_per_step_plain`` / ``ms_per_step``. The timed chunks are
@@ -43,8 +44,8 @@ Prints one JSON object per line on stdout, one line per requested size (progress
 
 8. **Density tolerance.** One more warm chunk with ``solver.density_tol = --density-tol`` (the solve may stop once
    the residual, as a one-step density error, is below it; ``jcmps.ppe.tolerance``): ``cg_iters_density_tol_mean``,
-   ``ms_per_step_density_tol`` (one chunk, not interleaved), ``density_tol_probe_max_rel_diff`` against the plain
-   chunk.
+   ``ms_per_step_density_tol`` (one chunk, not interleaved), ``density_tol_probe_max_rel_diff`` and
+   ``density_tol_p_max_rel_diff`` against the plain chunk.
 
 After the sizes, one summary line: ``scaling_exponent``, the least-squares slope of log ``ms_per_step`` against log
 ``n_particles`` over the sizes measured, and ``compile_s`` of the full two-phase step (``run_chunk`` of
@@ -183,11 +184,11 @@ def warm_chunk(state, phys, model: Model, n: int) -> tuple[Model, float]:
 
 
 def timed_chunk(state, phys, model: Model, n: int):
-    """Run one (already compiled) chunk; returns (seconds, step records as NumPy)."""
+    """Run one (already compiled) chunk; returns (seconds, step records as NumPy, final pressure)."""
     t0 = time.perf_counter()
     out = jax.block_until_ready(run_chunk(state, phys, model, n))
     seconds = time.perf_counter() - t0
-    return seconds, jax.device_get(out[1])
+    return seconds, jax.device_get(out[1]), np.asarray(out[0].p)
 
 
 def cold_model(model: Model) -> Model:
@@ -372,29 +373,30 @@ def bench_size(k: int, steps: int, args) -> dict:
     model, compile_s = warm_chunk(state, phys, model, steps)
     plain = with_solver(model, preconditioner="none")
     compile_chunk(state, phys, plain, steps)
-    _, rec_plain = timed_chunk(state, phys, plain, steps)  # warm-up of the plain chunk
+    _, rec_plain, _ = timed_chunk(state, phys, plain, steps)  # warm-up of the plain chunk
     log(f"  compile {compile_s:.1f} s, warm-up chunks done")
     seconds, seconds_plain = math.inf, math.inf
     for _ in range(args.repeats):  # interleaved, best of each
-        t, rec = timed_chunk(state, phys, model, steps)
+        t, rec, p_pre = timed_chunk(state, phys, model, steps)
         seconds = min(seconds, t)
-        t, rec_plain = timed_chunk(state, phys, plain, steps)
+        t, rec_plain, p_plain = timed_chunk(state, phys, plain, steps)
         seconds_plain = min(seconds_plain, t)
     log(f"  timed chunk: {1e3 * seconds / steps:.1f} ms/step, {np.mean(rec.cg_iters):.0f} CG iterations; "
         f"plain: {1e3 * seconds_plain / steps:.1f} ms/step, {np.mean(rec_plain.cg_iters):.0f}")
-    _, rec_cold = timed_chunk(state, phys, cold_model(plain), steps)
-    _, rec_cold_pre = timed_chunk(state, phys, cold_model(model), steps)
+    _, rec_cold, _ = timed_chunk(state, phys, cold_model(plain), steps)
+    _, rec_cold_pre, _ = timed_chunk(state, phys, cold_model(model), steps)
     log(f"  cold chunks: {np.mean(rec_cold.cg_iters):.0f} CG iterations plain, "
         f"{np.mean(rec_cold_pre.cg_iters):.0f} preconditioned")
     dens = {}
     if args.density_tol > 0:
         loose = with_solver(model, density_tol=args.density_tol)
         compile_chunk(state, phys, loose, steps)
-        t_loose, rec_loose = timed_chunk(state, phys, loose, steps)
+        t_loose, rec_loose, p_loose = timed_chunk(state, phys, loose, steps)
         dens = {"density_tol": args.density_tol, "cg_iters_density_tol_mean": float(np.mean(rec_loose.cg_iters)),
                 "ms_per_step_density_tol": 1e3 * t_loose / steps,
                 "density_tol_probe_max_rel_diff": float(np.max(np.abs(rec_loose.probes - rec_plain.probes)))
-                / max(float(np.max(np.abs(rec_plain.probes))), 1e-300)}
+                / max(float(np.max(np.abs(rec_plain.probes))), 1e-300),
+                "density_tol_p_max_rel_diff": float(np.max(np.abs(p_loose - p_plain)) / np.max(np.abs(p_plain)))}
         log(f"  density_tol {args.density_tol:g}: {dens['cg_iters_density_tol_mean']:.0f} CG iterations")
     split = split_step(state, phys, model)
     total = sum(split["split_ms"].values())
@@ -430,6 +432,7 @@ def bench_size(k: int, steps: int, args) -> dict:
         "cg_iters_cold_precond_mean": float(np.mean(rec_cold_pre.cg_iters)),
         "iters_ratio": warm_iters / cold_iters,
         "probe_max_rel_diff": probe_diff,
+        "p_max_rel_diff": float(np.max(np.abs(p_pre - p_plain)) / np.max(np.abs(p_plain))),
         **dens,
         **bw,
         **peer,

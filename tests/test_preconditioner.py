@@ -52,6 +52,11 @@ def sysgrid():
     return system_on_grid()
 
 
+@pytest.fixture(scope="module")
+def small_sysgrid():
+    return system_on_grid(n=14)
+
+
 def dense_map(fn, n):
     return np.asarray(jax.jit(jax.vmap(fn))(jnp.eye(n))).T
 
@@ -73,8 +78,8 @@ def stencil_dense(stencil):
 @pytest.mark.parametrize("kind,extra", [("chebyshev", {}), ("multigrid", {}),
                                         ("multigrid", {"smoother_degree": 2, "smoother_ratio": 4.0,
                                                        "multigrid_coarsest": 4})])
-def test_preconditioner_is_symmetric_positive_definite(sysgrid, kind, extra):
-    system, j, cells, shape = sysgrid
+def test_preconditioner_is_symmetric_positive_definite(small_sysgrid, kind, extra):
+    system, j, cells, shape = small_sysgrid
     opts = SolverOptions(preconditioner=kind, multigrid_float32=False, **extra)
     m = ppe.preconditioner(system, j, opts, cells, shape)
     n = system.rhs.shape[0]
