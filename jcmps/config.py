@@ -145,7 +145,9 @@ class SolverOptions:
             interval it inverts on.
         smoother_degree, smoother_ratio: the multigrid's Chebyshev smoother (applied before and after the coarse
             correction) and the ratio λ_max/λ_low of the upper part of the spectrum it damps.
-        multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely).
+        multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely). Kept small:
+            the dense Cholesky of a 128–240 aggregate level took anywhere from 0.25 to 100 ms per call on the
+            shared 2-core CPU (the LAPACK call is erratic there), against 0.01 ms at 16.
         density_tol: with ε > 0, the solve may also stop once the residual, as a one-step number-density error
             Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even above ``tol``; 0: off.
         multigrid_float32: apply the V-cycle in single precision (half the memory traffic; CG, its residual and
@@ -165,7 +167,7 @@ class SolverOptions:
     chebyshev_ratio: float = 30.0
     smoother_degree: int = 1
     smoother_ratio: float = 2.0
-    multigrid_coarsest: int = 256
+    multigrid_coarsest: int = 16
     multigrid_float32: bool = False
     density_tol: float = 0.0
 
