@@ -159,6 +159,23 @@ class SolverOptions:
             (particles piled onto each other; measured peaks in dam breaks: 1.42 n0, 1.72 n0 with classic MPS).
         min_n_ratio: ... or when a fluid particle off the free surface, with neighbours, falls below this many
             n0 (a gas expanded far past what a gauge pressure above −p_atm allows under a linear EOS).
+        preconditioner: CG preconditioner (``jcmps.ppe.preconditioner``): ``"none"``; ``"jacobi"`` (the identity:
+            the scaled operator has a unit diagonal); ``"chebyshev"`` (a polynomial in the operator);
+            ``"multigrid"`` (one V-cycle of an aggregation multigrid on the neighbour cell grid); ``"auto"``
+            (default): multigrid for a state of at least ``multigrid_min_particles`` particles, none below (on 2
+            CPU cores its setup costs more than it saves at 700–1600 particles and breaks even near 3000).
+        chebyshev_degree, chebyshev_ratio: degree of the Chebyshev preconditioner and the ratio λ_max/λ_min of the
+            interval it inverts on.
+        smoother_degree, smoother_ratio: the multigrid's Chebyshev smoother (applied before and after the coarse
+            correction) and the ratio λ_max/λ_low of the upper part of the spectrum it damps.
+        multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely). Kept small:
+            the dense Cholesky of a 128–240 aggregate level took anywhere from 0.25 to 100 ms per call on the
+            shared 2-core CPU (the LAPACK call is erratic there), against 0.01 ms at 16.
+        density_tol: with ε > 0, the solve may also stop once the residual, as a one-step number-density error
+            Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even above ``tol``; 0: off.
+        multigrid_float32: apply the V-cycle in single precision (half the memory traffic; CG, its residual and
+            the solution stay in double precision; the solution is then a less smooth function of the parameters
+            within the tolerance, which finite-difference checks at tight tolerances notice).
     """
 
     method: Literal["cg", "gmres"] = "cg"
@@ -168,9 +185,27 @@ class SolverOptions:
     stop_on_failure: bool = True
     max_n_ratio: float = 2.5
     min_n_ratio: float = 0.2
+    preconditioner: Literal["auto", "none", "jacobi", "chebyshev", "multigrid"] = "auto"
+    multigrid_min_particles: int = 2500
+    chebyshev_degree: int = 4
+    chebyshev_ratio: float = 30.0
+    smoother_degree: int = 1
+    smoother_ratio: float = 2.0
+    multigrid_coarsest: int = 16
+    multigrid_float32: bool = False
+    density_tol: float = 0.0
 
     def validate(self) -> None:
         _check_choice("solver.method", self.method, ("cg", "gmres"))
+        _check_choice("solver.preconditioner", self.preconditioner,
+                      ("auto", "none", "jacobi", "chebyshev", "multigrid"))
+        _check_range("solver.multigrid_min_particles", self.multigrid_min_particles, 0, 10**9)
+        _check_range("solver.chebyshev_degree", self.chebyshev_degree, 1, 64)
+        _check_range("solver.chebyshev_ratio", self.chebyshev_ratio, 1.0, 1e8, low_open=True)
+        _check_range("solver.smoother_degree", self.smoother_degree, 1, 16)
+        _check_range("solver.smoother_ratio", self.smoother_ratio, 1.0, 1e4, low_open=True)
+        _check_range("solver.multigrid_coarsest", self.multigrid_coarsest, 1, 4096)
+        _check_range("solver.density_tol", self.density_tol, 0.0, 0.1)
         _check_range("solver.tol", self.tol, 0.0, 1.0, low_open=True)
         _check_range("solver.max_iters", self.max_iters, 1, 10**7)
         _check_range("solver.max_n_ratio", self.max_n_ratio, 1.0, 1e6, low_open=True)
