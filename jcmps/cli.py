@@ -6,6 +6,8 @@
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
     jcmps report accuracy|stability [--quick] --out DIR
     jcmps fit SCENE --probe NAME --data FILE|lobovsky:SENSOR[:band] --free NAME=LO:HI [...] [--steps N] ...
+    jcmps plot FILE.h5 [--field p|phase|speed] [--snapshot K] [--out FILE.png]
+    jcmps animate FILE.h5 --out DIR [--field p|phase|speed] [--fps N]
 
 SCENE is a built-in scene name or a TOML file (default: ``dam_break``). User errors (unknown scene, unknown or
 mistyped key, non-physical value, too large a time step) print one line ``jcmps: error: ...`` and exit with
@@ -67,6 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
     f.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     f.add_argument("--no-progress", action="store_true")
+    _add_plot_commands(sub)
     return ap
 
 
@@ -218,6 +221,45 @@ def _cmd_report(args) -> int:
     return 0
 
 
+# --- pictures of a run file: jcmps plot, jcmps animate -------------------------------------------------------
+
+def _add_plot_commands(sub) -> None:
+    pl = sub.add_parser("plot", help="picture of one particle snapshot of a run file")
+    pl.add_argument("file", help="run file (HDF5) written by jcmps run")
+    pl.add_argument("--field", default="p", help="colour by p (pressure), phase or speed (default p)")
+    pl.add_argument("--snapshot", type=int, default=-1, help="snapshot index, Python style (default -1: the last)")
+    pl.add_argument("--out", default=None, help="PNG file (default FILE_snapK_FIELD.png)")
+    an = sub.add_parser("animate", help="every snapshot of a run file as PNG frames (and an MP4 if ffmpeg is found)")
+    an.add_argument("file", help="run file (HDF5) written by jcmps run")
+    an.add_argument("--out", required=True, help="folder for frame_NNNN.png and animation.mp4")
+    an.add_argument("--field", default="p", help="colour by p (pressure), phase or speed (default p)")
+    an.add_argument("--fps", type=float, default=10.0, help="frames per second of the MP4 (default 10)")
+    an.add_argument("--no-mp4", action="store_true", help="write the PNG frames only")
+
+
+def _cmd_plot(args) -> int:
+    from . import plotting
+
+    plotting.check_field(args.field)
+    snap = plotting.read_snapshot(args.file, args.snapshot)
+    out = Path(args.out) if args.out else Path(args.file).with_name(
+        f"{Path(args.file).stem}_snap{snap['index']}_{args.field}.png")
+    plotting.snapshot(args.file, out, field=args.field, index=args.snapshot)
+    print(json.dumps({"plot": str(out), "snapshot": snap["index"], "time": snap["time"], "field": args.field}))
+    return 0
+
+
+def _cmd_animate(args) -> int:
+    from . import plotting
+
+    plotting.check_field(args.field)
+    plotting.read_snapshot(args.file, -1)  # a clear error for a missing or foreign file
+    res = plotting.animate(args.file, args.out, field=args.field, fps=args.fps, mp4=not args.no_mp4,
+                           log=lambda line: print(line, file=sys.stderr))
+    print(json.dumps({"frames": len(res["frames"]), "out": args.out, "mp4": res["mp4"], "note": res["note"]}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .config import ConfigError
@@ -227,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate,
-                "report": _cmd_report, "fit": _cmd_fit}[args.command](args)
+                "report": _cmd_report, "fit": _cmd_fit, "plot": _cmd_plot,
+                "animate": _cmd_animate}[args.command](args)
     except (ConfigError, DataMissing) as e:
         print(f"jcmps: error: {e}", file=sys.stderr)
         return 2
