@@ -33,6 +33,17 @@ def test_xdmf_points_to_the_snapshots(tmp_path):
                     assert path in f, path
                     dims = tuple(int(d) for d in item.get("Dimensions").split())
                     assert dims == f[path].shape
+                    # the number type and precision it declares are the dataset's (ParaView reads raw bytes)
+                    kind = {"Float": "f", "Int": "i"}[item.get("NumberType")]
+                    assert f[path].dtype.kind == kind and int(item.get("Precision")) == f[path].dtype.itemsize
                 elif item.get("Format") == "XML":
-                    start, _, stride, _, count_row, count = (int(v) for v in re.split(r"\s+", item.text.strip()))
-                    assert 0 <= start < n_snap and stride == 1 and count == n
+                    start, col, stride, _, count_row, count = (int(v) for v in re.split(r"\s+", item.text.strip()))
+                    assert 0 <= start < n_snap and col == 0 and stride == 1 and count_row == 1 and count == n
+        # grid k selects row k: the snapshot at its time
+        for k, g in enumerate(grids):
+            starts = {int(item.text.split()[0]) for item in g.iter("DataItem") if item.get("Format") == "XML"}
+            assert starts == {k}
+        geo = grids[-1].find("Geometry")
+        assert geo.get("GeometryType") == "X_Y"
+        paths = [d.text.split(":")[1] for d in geo.iter("DataItem") if d.get("Format") == "HDF"]
+        assert paths == ["/snapshots/x", "/snapshots/y"]
