@@ -8,8 +8,8 @@ Writes PNG (particles), PNG's stem + "_probes.png" (the probe pressures) and, wi
 (the sensor against Lobovsky et al. 2014 with the measured band); the run file goes to --h5 (default: PNG's stem
 + ".h5" in the current folder). Prints one JSON line. Examples (the README gallery):
 
-    python examples/picture.py examples/dam_break_lobovsky.toml --at peak:sensor1 --lobovsky sensor2 \\
-        --out docs/gallery/dam_break_impact.png
+    python examples/picture.py examples/dam_break_lobovsky.toml --set run.output_interval=0.005 \\
+        --at peak:sensor1 --lobovsky sensor2 --out docs/gallery/dam_break_impact.png
     python examples/picture.py examples/plate_drop_void.toml --at peak:plate_0 --out docs/gallery/plate_void.png
     python examples/picture.py examples/plate_drop_air.toml --field phase --out docs/gallery/plate_air.png
 """
@@ -77,7 +77,9 @@ def main(argv=None) -> int:
     else:
         plotting.snapshot(h5, out, field=args.field, index=k, title=title)
     probes = out.with_name(out.stem + "_probes.png")
-    plotting.probe_history(res, probes, title=f"{sim.config.scene}: probe pressures" + (" (stopped)" if stop else ""))
+    plotting.probe_history(res, probes, title=f"{sim.config.scene}, l0 = {sim.setup.l0 * 1e3:g} mm: probe pressures"
+                           + (f"\nrun stopped at {stop.split(':', 1)[0]} ({stop.split(':', 1)[1].split(',')[0].strip()})"
+                              if stop else ""))
     written = [str(out), str(probes)]
     if args.lobovsky:
         written.append(str(plotting.lobovsky(res, out.with_name(f"{out.stem}_{args.lobovsky}.png"), args.lobovsky)))

@@ -166,7 +166,7 @@ def _marker_size(snap: dict, fig_width_in: float, extent: float) -> float:
     if not l0 > 0:
         return 3.0
     points_per_m = 0.78 * fig_width_in * 72 / max(extent, 1e-12)
-    return float(max(0.5, (0.95 * l0 * points_per_m) ** 2))
+    return float(max(0.5, (1.1 * l0 * points_per_m) ** 2))
 
 
 def _draw(ax, snap: dict, field: str, vrange, size: float):
@@ -234,15 +234,16 @@ def probe_vs_reference(time, pressure, path: str | Path, reference=None, band=No
     ``band`` = (t, low, high, label) its uncertainty band shaded grey, ``extra`` more (t, p, label) curves."""
     path = Path(path)
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    # the simulation underneath (raw probes are spiky), the reference band and line over it, smoothed curves on top
+    ax.plot(time, pressure, color="C3", lw=0.7, alpha=0.55, label=label, zorder=1)
     if band is not None:
         bt, lo, hi, blabel = band
-        ax.fill_between(bt, lo, hi, color="0.6", alpha=0.45, lw=0, label=blabel)
+        ax.fill_between(bt, lo, hi, color="0.2", alpha=0.35, lw=0, label=blabel, zorder=2)
     if reference is not None:
         rt, rp, rlabel = reference
-        ax.plot(rt, rp, color="k", lw=1.1, label=rlabel)
-    ax.plot(time, pressure, color="C3", lw=0.8, alpha=0.85, label=label)
+        ax.plot(rt, rp, color="k", lw=1.2, label=rlabel, zorder=3)
     for k, (t, p, lab) in enumerate(extra):
-        ax.plot(t, p, color=f"C{k}", lw=1.0, label=lab)
+        ax.plot(t, p, color=f"C{k}", lw=1.0, label=lab, zorder=4)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
