@@ -229,6 +229,7 @@ def _add_plot_commands(sub) -> None:
     pl.add_argument("--field", default="p", help="colour by p (pressure), phase or speed (default p)")
     pl.add_argument("--snapshot", type=int, default=-1, help="snapshot index, Python style (default -1: the last)")
     pl.add_argument("--out", default=None, help="PNG file (default FILE_snapK_FIELD.png)")
+    pl.add_argument("--zoom", default=None, metavar="X0:X1:Y0:Y1", help="draw only this window [m]")
     an = sub.add_parser("animate", help="every snapshot of a run file as PNG frames (and an MP4 if ffmpeg is found)")
     an.add_argument("file", help="run file (HDF5) written by jcmps run")
     an.add_argument("--out", required=True, help="folder for frame_NNNN.png and animation.mp4")
@@ -240,11 +241,21 @@ def _add_plot_commands(sub) -> None:
 def _cmd_plot(args) -> int:
     from . import plotting
 
+    from .config import ConfigError
+
     plotting.check_field(args.field)
+    zoom = None
+    if args.zoom:
+        try:
+            zoom = tuple(float(v) for v in args.zoom.split(":"))
+        except ValueError:
+            zoom = ()
+        if len(zoom) != 4:
+            raise ConfigError(f"--zoom expects X0:X1:Y0:Y1 in metres, got {args.zoom!r}")
     snap = plotting.read_snapshot(args.file, args.snapshot)
     out = Path(args.out) if args.out else Path(args.file).with_name(
         f"{Path(args.file).stem}_snap{snap['index']}_{args.field}.png")
-    plotting.snapshot(args.file, out, field=args.field, index=args.snapshot)
+    plotting.snapshot(args.file, out, field=args.field, index=args.snapshot, zoom=zoom)
     print(json.dumps({"plot": str(out), "snapshot": snap["index"], "time": snap["time"], "field": args.field}))
     return 0
 

@@ -169,6 +169,19 @@ def _marker_size(snap: dict, fig_width_in: float, extent: float) -> float:
     return float(max(0.5, (1.1 * l0 * points_per_m) ** 2))
 
 
+def _fit_markers(fig, ax, l0: float) -> None:
+    """Resize every scatter of ``ax`` so that a particle is about l0 wide at the axes' final scale."""
+    if not l0 > 0:
+        return
+    fig.canvas.draw()
+    x0, x1 = ax.get_xlim()
+    points_per_m = ax.get_window_extent().width * 72.0 / fig.dpi / abs(x1 - x0)
+    size = max(0.3, (1.05 * l0 * points_per_m) ** 2)
+    for c in ax.collections:
+        if hasattr(c, "set_sizes"):
+            c.set_sizes([size])
+
+
 def _draw(ax, snap: dict, field: str, vrange, size: float):
     """Walls (dark grey) and dummies (light grey) under the fluid particles coloured by ``field``; returns the
     mappable of the fluid (None for phases, which get a legend)."""
@@ -203,13 +216,25 @@ def _figure(snap: dict, fig_width: float = 9.0):
     return fig, ax, _marker_size(snap, fig_width, max(w, h * fig_width / height))
 
 
+def _crop(snap: dict, zoom) -> dict:
+    """The particles of ``snap`` inside the window zoom = (x0, x1, y0, y1) [m]."""
+    x0, x1, y0, y1 = zoom
+    if not (x1 > x0 and y1 > y0):
+        raise ConfigError(f"zoom window {zoom!r}: expected x0 < x1 and y0 < y1")
+    x, y = np.asarray(snap["x"]), np.asarray(snap["y"])
+    m = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    return {k: (np.asarray(v)[m] if k in ("x", "y", "u", "v", "p", "kind", "phase") else v) for k, v in snap.items()}
+
+
 def snapshot(source, path: str | Path, field: str = "p", index: int = -1, title: str | None = None,
-             vrange: tuple[float, float] | None = None) -> Path:
+             vrange: tuple[float, float] | None = None, zoom: tuple[float, float, float, float] | None = None) -> Path:
     """One particle snapshot coloured by ``field`` ("p", "phase" or "speed"); walls and bodies dark grey, dummy
     layers light grey. ``source`` is a run file (snapshot ``index``), a ``Result`` (its final state; ``err.result`` of a
     stopped run holds the last good state) or a bare ``State``."""
     check_field(field)
     snap = read_snapshot(source, index) if isinstance(source, (str, Path)) else _from_state(source)
+    if zoom is not None:  # only the particles in the window: its colour range, its marker size
+        snap = _crop(snap, zoom)
     path = Path(path)
     fig, ax, size = _figure(snap)
     fluid = np.asarray(snap["kind"]) == FLUID
@@ -217,12 +242,16 @@ def snapshot(source, path: str | Path, field: str = "p", index: int = -1, title:
     sc = _draw(ax, snap, field, rng, size)
     if sc is not None:
         fig.colorbar(sc, ax=ax, label=_LABELS[field], extend="both" if field == "p" else "max", shrink=0.9)
+    if zoom is not None:
+        ax.set_xlim(zoom[0], zoom[1])
+        ax.set_ylim(zoom[2], zoom[3])
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     scene = f"{snap['scene']}: " if snap["scene"] else ""
     ax.set_title(title or f"{scene}t = {snap['time']:.4g} s (step {snap['step']})")
     fig.tight_layout()
+    _fit_markers(fig, ax, snap["l0"])
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -328,7 +357,9 @@ def animate(run_file: str | Path, out: str | Path, field: str = "p", fps: float 
         ax.set_ylabel("y [m]")
         scene = f"{snap['scene']}: " if snap["scene"] else ""
         ax.set_title(f"{scene}t = {snap['time']:.4g} s (step {snap['step']})")
+        _fit_markers(fig, ax, snap["l0"])
 
+    draw(snaps[0])
     fig.tight_layout()
     if writer is not None:
         with writer.saving(fig, str(movie), dpi=120):

@@ -74,3 +74,16 @@ def test_probe_against_a_reference_band(tmp_path):
     path = plotting.probe_vs_reference(t, np.sin(t), tmp_path / "ref.png", reference=(t, np.sin(t), "ref"),
                                        band=(t, np.sin(t) - 0.1, np.sin(t) + 0.1, "band"))
     assert path.stat().st_size > 5_000
+
+
+def test_zoom_keeps_the_window(run_file, tmp_path, capsys):
+    snap = plotting.read_snapshot(run_file, 0)
+    crop = plotting._crop(snap, (0.0, 0.1, 0.0, 0.1))
+    assert 0 < len(crop["x"]) < len(snap["x"])
+    assert crop["x"].min() >= 0 and crop["x"].max() <= 0.1 and crop["y"].max() <= 0.1
+    assert len(crop["p"]) == len(crop["kind"]) == len(crop["x"])
+    with pytest.raises(jcmps.ConfigError, match="x0 < x1"):
+        plotting.snapshot(run_file, tmp_path / "z.png", zoom=(0.1, 0.0, 0.0, 0.1))
+    assert cli.main(["plot", str(run_file), "--zoom", "0:0.1:0", "--out", str(tmp_path / "z.png")]) == 2
+    assert "X0:X1:Y0:Y1" in capsys.readouterr().err
+    assert cli.main(["plot", str(run_file), "--zoom", "0:0.1:0:0.1", "--out", str(tmp_path / "z.png")]) == 0
