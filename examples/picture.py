@@ -77,9 +77,11 @@ def main(argv=None) -> int:
     else:
         plotting.snapshot(h5, out, field=args.field, index=k, title=title)
     probes = out.with_name(out.stem + "_probes.png")
-    plotting.probe_history(res, probes, title=f"{sim.config.scene}, l0 = {sim.setup.l0 * 1e3:g} mm: probe pressures"
-                           + (f"\nrun stopped at {stop.split(':', 1)[0]} ({stop.split(':', 1)[1].split(',')[0].strip()})"
-                              if stop else ""))
+    probe_title = f"{sim.config.scene}, l0 = {sim.setup.l0 * 1e3:g} mm: probe pressures"
+    if stop:
+        where, why = stop.split(":", 1)
+        probe_title += f"\nrun stopped at {where} ({why.split(',')[0].strip()})"
+    plotting.probe_history(res, probes, title=probe_title)
     written = [str(out), str(probes)]
     if args.lobovsky:
         written.append(str(plotting.lobovsky(res, out.with_name(f"{out.stem}_{args.lobovsky}.png"), args.lobovsky)))

@@ -6,8 +6,8 @@
     jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
     jcmps report accuracy|stability [--quick] --out DIR
     jcmps fit SCENE --probe NAME --data FILE|lobovsky:SENSOR[:band] --free NAME=LO:HI [...] [--steps N] ...
-    jcmps plot FILE.h5 [--field p|phase|speed] [--snapshot K] [--out FILE.png]
-    jcmps animate FILE.h5 --out DIR [--field p|phase|speed] [--fps N]
+    jcmps plot FILE.h5 [--field p|phase|speed] [--snapshot K] [--zoom X0:X1:Y0:Y1] [--out FILE.png]
+    jcmps animate FILE.h5 --out DIR [--field p|phase|speed] [--fps N] [--no-mp4]
 
 SCENE is a built-in scene name or a TOML file (default: ``dam_break``). User errors (unknown scene, unknown or
 mistyped key, non-physical value, too large a time step) print one line ``jcmps: error: ...`` and exit with
@@ -240,7 +240,6 @@ def _add_plot_commands(sub) -> None:
 
 def _cmd_plot(args) -> int:
     from . import plotting
-
     from .config import ConfigError
 
     plotting.check_field(args.field)
