@@ -286,11 +286,11 @@ class Rollout:
             vals = {k: jnp.asarray(v, jnp.float64) for k, v in values.items()}
             ext = None if extra is None else {k: jnp.asarray(v, jnp.float64) for k, v in extra.items()}
             (val, (aux, diag)), (grads, gext) = self._vg[key](vals, ext)
+            if self._grow(diag):  # rerun with the same rollout values (the extras stay apart)
+                continue
             if gext:
                 grads = {**grads, **gext}
                 values = {**values, **extra}
-            if self._grow(diag):
-                continue
             self._check(diag)
             grads = {k: float(g) for k, g in grads.items()}
             bad = [k for k, g in grads.items() if not math.isfinite(g)]

@@ -92,3 +92,19 @@ def test_fit_command_writes_history_and_plot(tmp_path):
     assert cli.main(args[:-1] + ["--free", "cs_gaz=1:2"]) == 2
     assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(tmp_path / "none.csv"),
                      "--free", "cs_gas=100:1000"]) == 2
+
+
+def test_value_and_grad_with_an_extra_survives_a_capacity_regrowth():
+    """A fit with a fitted time shift (an ``extra`` of the loss) reruns after a neighbour-list overflow with the
+    rollout's own values: before, the shift was merged into them and the rerun raised ConfigError."""
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false"]))
+
+    def loss(out, e):
+        return jnp.mean(out.probes[:, 0] ** 2) / 1e4 * (1.0 + e[TIME_SHIFT])
+
+    tight = Rollout(sim, 5, ["cs_gas"])
+    tight.model = tight.model.with_grid(tight.model.grid.with_capacity(cell_capacity=1, max_neighbors=4))
+    val, g = tight.value_and_grad(loss, {"cs_gas": 340.0}, extra={TIME_SHIFT: 0.1})
+    assert tight.model.grid.max_neighbors > 4  # it did grow
+    assert set(g) == {"cs_gas", TIME_SHIFT} and np.isfinite(g["cs_gas"])
+    assert val > 0 and g[TIME_SHIFT] == pytest.approx(val / 1.1, rel=1e-12)  # d/dτ of L0 (1 + τ) = L0
