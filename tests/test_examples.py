@@ -22,17 +22,25 @@ def test_there_is_an_example_scene_per_validation_case():
     scenes = {p.stem for p in SCENES}
     expected = {"hydrostatic": "hydrostatic", "dambreak_ko": "dam_break_ko", "dambreak_lobovsky": "dam_break_lobovsky",
                 "piston": "piston", "gas_column": "gas_column", "liquid_impact": "liquid_impact",
-                "wedge_wagner": "wedge_entry", "plate_cushion": "plate_drop_void"}
+                "wedge_wagner": "wedge_entry", "plate_cushion": "plate_drop_void", "two_layer": "two_layer"}
     assert set(expected) == set(CASES)
     assert set(expected.values()) <= scenes
 
 
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
 def test_example_scene_builds(path):
-    sim = Simulation(load_config(path))
-    assert sim.n_fluid > 0 and sim.dt > 0
-    lim = sim.limits()
-    assert lim["courant"] <= sim.config.run.max_courant
+    if "[sweep]" in path.read_text():  # a sweep file: every member builds
+        from jcmps import batch
+
+        sweep = batch.load_sweep(path)
+        sims = [batch.build_member(sweep, m) for m in sweep.members]
+        assert len(sims) > 1
+    else:
+        sims = [Simulation(load_config(path))]
+    for sim in sims:
+        assert sim.n_fluid > 0 and sim.dt > 0
+        lim = sim.limits()
+        assert lim["courant"] <= sim.config.run.max_courant
 
 
 def _picture(tmp_path, *args):
