@@ -60,7 +60,6 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -75,7 +74,8 @@ from .config import ConfigError
 from .differentiable import PARAMETERS, Rollout
 from .io import Writer
 from .particles import INACTIVE, Physics, State
-from .simulation import TABLES, Result, Simulation, SimulationError, _first_bad_step, _toml_value, load_config
+from .simulation import (TABLES, Result, Simulation, SimulationError, _first_bad_step, _toml_value, load_config,
+                         read_toml)
 from .step import Model, StepRecord, step
 
 BATCH = "batch"
@@ -205,13 +205,7 @@ def load_sweep(source: str | Path | dict[str, Any], overrides: list[str] | None 
     if isinstance(source, dict):
         doc = dict(source)
     else:
-        path = Path(source)
-        if not path.exists():
-            raise ConfigError(f"sweep file {str(path)!r} does not exist")
-        try:
-            doc = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{path}: invalid TOML: {e}") from None
+        doc = read_toml(source, "sweep file")
     if "sweep" not in doc:
         raise ConfigError("a sweep file needs a [sweep] table (grid = {...} or list = [...])")
     spec = doc.pop("sweep")

@@ -47,6 +47,19 @@ def particles(state, path: str | Path, field: str = "p", title: str | None = Non
     return snapshot(state, path, field=field, title=title)
 
 
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> Path:
+    """Label, grid and legend the axes, save the figure to ``path`` and close it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def comparison(curves, path: str | Path, xlabel: str, ylabel: str, title: str, band=None) -> Path:
     """Generic comparison plot: ``curves`` is a list of (x, y, label, style) with style "line" or "points";
     ``band`` an optional (x, low, high, label) shaded uncertainty band."""
@@ -60,15 +73,7 @@ def comparison(curves, path: str | Path, xlabel: str, ylabel: str, title: str, b
             ax.plot(x, y, "o", ms=4, mfc="none", label=label, color=f"C{k}")
         else:
             ax.plot(x, y, lw=0.8, label=label, color=f"C{k}", alpha=0.8)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, xlabel, ylabel, title)
 
 
 # --- particle snapshots, reference comparisons and animations -------------------------------------------------
@@ -273,15 +278,7 @@ def probe_vs_reference(time, pressure, path: str | Path, reference=None, band=No
         ax.plot(rt, rp, color="k", lw=1.2, label=rlabel, zorder=3)
     for k, (t, p, lab) in enumerate(extra):
         ax.plot(t, p, color=f"C{k}", lw=1.0, label=lab, zorder=4)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, xlabel, ylabel, title)
 
 
 def lobovsky(result, path: str | Path, sensor: str = "sensor2", smooth: float | None = 0.02,

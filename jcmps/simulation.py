@@ -113,18 +113,23 @@ def parse_override(item: str) -> tuple[str, str, Any]:
     return table, name, value
 
 
+def read_toml(source: str | Path, what: str) -> dict[str, Any]:
+    """The table of a TOML file, or a ConfigError naming the file (``what``: "scene file", "sweep file")."""
+    path = Path(source)
+    if not path.exists():
+        raise ConfigError(f"{what} {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: invalid TOML: {e}") from None
+
+
 def load_config(source: str | Path | dict[str, Any], overrides: list[str] | dict[str, Any] | None = None) -> RunConfig:
     """Resolve a scene name, a TOML file path or a dict, plus overrides, into a validated ``RunConfig``."""
     if isinstance(source, dict):
         doc = dict(source)
     elif isinstance(source, Path) or str(source).endswith(".toml"):
-        path = Path(source)
-        if not path.exists():
-            raise ConfigError(f"scene file {str(path)!r} does not exist")
-        try:
-            doc = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{path}: invalid TOML: {e}") from None
+        doc = read_toml(source, "scene file")
     else:
         doc = {"scene": str(source)}
     for key in doc:
