@@ -575,14 +575,9 @@ def _run_group(members: list[Member], sims: list[Simulation], mesh: Mesh, out: P
                                                              mesh)
         ctrl = Control(*(int(np.asarray(c)) for c in ctrl))
         if ctrl.cell_overflow or ctrl.list_overflow:
-            g = model.grid
-            cells = max(g.cell_capacity, math.ceil(1.25 * ctrl.max_cell_count))
-            width = max(g.max_neighbors, math.ceil(1.25 * ctrl.max_neighbors))
-            if ctrl.cell_overflow:
-                cells = max(cells, g.cell_capacity + 4)
-            if ctrl.list_overflow:
-                width = max(width, g.max_neighbors + 4)
-            model = model.with_grid(g.with_capacity(cells, width))
+            model = model.with_grid(model.grid.grown(bool(ctrl.cell_overflow), bool(ctrl.list_overflow),
+                                                     ctrl.max_cell_count, ctrl.max_neighbors))
+            cells, width = model.grid.cell_capacity, model.grid.max_neighbors
             redo += 1
             if redo > 50:
                 raise SimulationError(f"the neighbour capacities kept overflowing ({cells} per cell, {width} per "

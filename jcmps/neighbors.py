@@ -12,6 +12,8 @@ The list holds integers only, so it carries no gradient; distances are recompute
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -49,6 +51,17 @@ class CellGrid:
             cell_capacity or self.cell_capacity,
             max_neighbors or self.max_neighbors,
         )
+
+    def grown(self, cell_overflow: bool, list_overflow: bool, max_cell_count: int, max_count: int) -> CellGrid:
+        """The capacities after an overflow: 25 % above the fullest cell and the longest list seen, and at least
+        4 more slots in whichever overflowed (never smaller than now)."""
+        cells = max(self.cell_capacity, int(math.ceil(1.25 * int(max_cell_count))))
+        width = max(self.max_neighbors, int(math.ceil(1.25 * int(max_count))))
+        if cell_overflow:
+            cells = max(cells, self.cell_capacity + 4)
+        if list_overflow:
+            width = max(width, self.max_neighbors + 4)
+        return self.with_capacity(cells, width)
 
 
 def make_grid(lower, upper, cell_size: float, l0: float, radius: float, margin: float = 1.6) -> CellGrid:

@@ -444,15 +444,11 @@ class Simulation:
             rec = jax.device_get(rec)
             if not (rec.cell_overflow.any() or rec.list_overflow.any()):
                 return new_state, rec
-            g = self.model.grid
-            cells = max(g.cell_capacity, int(math.ceil(1.25 * int(rec.max_cell_count.max()))))
-            width = max(g.max_neighbors, int(math.ceil(1.25 * int(rec.max_neighbors.max()))))
-            if rec.cell_overflow.any():
-                cells = max(cells, g.cell_capacity + 4)
-            if rec.list_overflow.any():
-                width = max(width, g.max_neighbors + 4)
-            self.model = self.model.with_grid(g.with_capacity(cells, width))
-            self.capacity_log.append({"step": int(state.step), "cell_capacity": cells, "max_neighbors": width})
+            g = self.model.grid.grown(rec.cell_overflow.any(), rec.list_overflow.any(), rec.max_cell_count.max(),
+                                      rec.max_neighbors.max())
+            self.model = self.model.with_grid(g)
+            self.capacity_log.append({"step": int(state.step), "cell_capacity": g.cell_capacity,
+                                      "max_neighbors": g.max_neighbors})
 
 
 _QUANTITIES = ((1, "pressure"), (2, "position"), (4, "velocity"))
