@@ -362,7 +362,7 @@ def stability_cases(quick: bool) -> list[StabilityCase]:
 
 def _stability_row(case: StabilityCase) -> dict[str, Any]:
     chunk = min(100, case.steps)
-    target = math.ceil(case.steps / chunk) * chunk  # runs end on a chunk boundary
+    target = math.ceil(case.steps / chunk) * chunk  # whole chunks, as the committed report was measured
     row: dict[str, Any] = {"group": case.group, "case": case.label, "scene": case.scene, "steps_target": target,
                            "overrides": " ".join(case.overrides)}
     t0 = time.perf_counter()

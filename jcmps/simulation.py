@@ -336,9 +336,12 @@ class Simulation:
         if out is not None and resume:
             snap = last_snapshot(out)
             state = self._state_from(snap)
-            if int(snap["step"]) % chunk:
+            if int(snap["step"]) >= n_total:  # already at t_end: nothing left to run
+                c0 = n_chunks
+            elif int(snap["step"]) % chunk:
                 raise ConfigError(f"{out}: its last snapshot (step {int(snap['step'])}) is not on a chunk boundary")
-            c0 = int(snap["step"]) // chunk
+            else:
+                c0 = int(snap["step"]) // chunk
             writer = Writer.reopen(out, names, region_names, phase_names, int(snap["step"]), body_names)
         elif out is not None:
             writer = Writer(
@@ -356,7 +359,7 @@ class Simulation:
         if show:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=n_chunks * chunk, initial=c0 * chunk, unit="step", desc=cfg.scene, leave=False)
+            bar = tqdm(total=n_total, initial=min(c0 * chunk, n_total), unit="step", desc=cfg.scene, leave=False)
         records: list[StepRecord] = []
         status, message = "complete", ""
         chunk_wall: list[float] = []
@@ -365,7 +368,8 @@ class Simulation:
         try:
             for c in range(c0, n_chunks):
                 tc = time.perf_counter()
-                new_state, rec = self._chunk(state, chunk)
+                n_active = min(chunk, n_total - c * chunk)  # the last chunk may end early, exactly at t_end
+                new_state, rec = self._chunk(state, chunk, n_active)
                 chunk_wall.append(time.perf_counter() - tc)
                 bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt, last_rec, self._phase_of)
                 if bad is not None:
@@ -384,7 +388,7 @@ class Simulation:
                     if (c + 1) % snap_every == 0 or c == n_chunks - 1:
                         writer.snapshot(state, self.model.grid)
                 if bar:
-                    bar.update(chunk)
+                    bar.update(n_active)
                     bar.set_postfix(t=f"{float(state.time):.4f}s", cg=int(np.mean(rec.cg_iters)))
         except BaseException:  # interrupted (Ctrl-C, an error): the file keeps its chunks and says so
             status, message = "interrupted", f"interrupted after step {int(state.step)}"
@@ -394,7 +398,7 @@ class Simulation:
                 bar.close()
             wall = time.perf_counter() - t0
             if writer:
-                writer.close(status if status != "complete" or records else "failed",
+                writer.close(status if status != "complete" or records or c0 >= n_chunks else "failed",
                              steps=int(state.step), wall_s=wall, message=message)
                 xdmf.write(writer.path)
         self.state = state
@@ -437,11 +441,15 @@ class Simulation:
             n_left=jnp.asarray(int(snap["n_left"]), dtype=jnp.int32),
         )
 
-    def _chunk(self, state: State, n: int) -> tuple[State, StepRecord]:
-        """One compiled chunk; on a neighbour-capacity overflow, grow the capacity and redo it."""
+    def _chunk(self, state: State, n: int, n_active: int | None = None) -> tuple[State, StepRecord]:
+        """One compiled chunk of ``n`` steps of which the first ``n_active`` (default all) are taken; on a
+        neighbour-capacity overflow, grow the capacity and redo it. Returns the records of the steps taken."""
+        n_active = n if n_active is None else n_active
         while True:
-            new_state, rec = run_chunk(state, self.physics, self.model, n)
+            new_state, rec = run_chunk(state, self.physics, self.model, n, jnp.asarray(n_active, jnp.int32))
             rec = jax.device_get(rec)
+            if n_active < n:
+                rec = jax.tree.map(lambda a: a[:n_active], rec)
             if not (rec.cell_overflow.any() or rec.list_overflow.any()):
                 return new_state, rec
             g = self.model.grid.grown(rec.cell_overflow.any(), rec.list_overflow.any(), rec.max_cell_count.max(),

@@ -43,10 +43,11 @@ def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
 
 
 def test_warm_start_starts_close_and_saves_iterations():
-    """In a tank at rest the previous pressure leaves < 5 % of the right-hand side as initial residual."""
-    warm = _sim("hydrostatic", "run.t_end=0.05").run()
-    cold = _sim("hydrostatic", "run.t_end=0.05", "solver.warm_start=false").run()
-    assert np.median(warm.records.initial_residual[60:]) < 0.05
+    """In a tank at rest the previous pressure leaves < 5 % of the right-hand side as initial residual, once the
+    start-up transient is over (until about step 115 the initial residual grows to 0.6 as the column settles)."""
+    warm = _sim("hydrostatic", "run.t_end=0.08").run()
+    cold = _sim("hydrostatic", "run.t_end=0.08", "solver.warm_start=false").run()
+    assert np.median(warm.records.initial_residual[130:]) < 0.05
     assert np.all(cold.records.initial_residual == 1.0)
     assert np.mean(warm.records.cg_iters) < np.mean(cold.records.cg_iters)
     # the same solution within the solver tolerance
@@ -88,7 +89,8 @@ def test_capacity_overflow_mid_run_grows_and_matches_a_run_started_large():
     assert not roomy.capacity_log
     tank = tight.setup.upper[0] - tight.setup.lower[0]
     np.testing.assert_allclose(np.asarray(res.state.pos), np.asarray(ref.state.pos), rtol=0, atol=1e-12 * tank)
-    np.testing.assert_allclose(np.asarray(res.state.p), np.asarray(ref.state.p), rtol=1e-9, atol=1e-9)
+    p_ref = np.asarray(ref.state.p)  # pressures to 1e-9 of the field's scale (a near-surface one is a few Pa)
+    np.testing.assert_allclose(np.asarray(res.state.p), p_ref, rtol=0, atol=1e-9 * np.max(np.abs(p_ref)))
     np.testing.assert_array_equal(res.records.n_fluid, ref.records.n_fluid)
 
 
@@ -282,3 +284,16 @@ def test_cli_validate_json_and_scenes_listing():
     for name in REGISTRY:
         assert f"{name}:" in proc.stdout
     assert "l0 = " in proc.stdout
+
+
+def test_run_ends_on_the_first_step_at_or_after_t_end():
+    """A t_end that is not a whole number of chunks: the last chunk stops early (no overshoot), without compiling
+    a shorter chunk, and the records equal a run made of one chunk to the same step."""
+    chunked = _sim("hydrostatic", "run.t_end=0.0123", "run.chunk_steps=5")
+    res = chunked.run()
+    n_total = int(np.ceil(0.0123 / chunked.dt - 1e-9))
+    assert len(res.records.time) == n_total == int(chunked.state.step)
+    assert 0.0123 <= res.records.time[-1] < 0.0123 + chunked.dt
+    whole = _sim("hydrostatic", "run.t_end=0.0123", f"run.chunk_steps={n_total}").run()
+    np.testing.assert_allclose(res.records.probes, whole.records.probes, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(chunked.state.pos), np.asarray(whole.state.pos), rtol=0, atol=1e-12)
