@@ -64,16 +64,27 @@ class CellGrid:
         return self.with_capacity(cells, width)
 
 
-def make_grid(lower, upper, cell_size: float, l0: float, radius: float, margin: float = 1.6) -> CellGrid:
+def lattice_count(radius: float) -> int:
+    """Number of square-lattice points (unit spacing) at distance 0 < r < ``radius`` from a lattice point."""
+    m = int(math.ceil(radius)) + 1
+    a = np.arange(-m, m + 1, dtype=float)
+    r2 = a[:, None] ** 2 + a[None, :] ** 2
+    return int(np.sum((r2 > 0) & (r2 < radius * radius)))
+
+
+def make_grid(lower, upper, cell_size: float, l0: float, radius: float, margin: float = 1.3) -> CellGrid:
     """A grid covering [lower, upper] with capacities sized for a lattice of spacing l0, times ``margin``.
 
-    A cell of side h holds about (h/l0)² lattice particles; a disc of radius re holds about π re²/l0².
+    A cell of side h holds at most (⌊h/l0⌋ + 1)² ≤ (h/l0 + 1)² lattice particles; a particle of the lattice has
+    N0 = ``lattice_count(radius / l0)`` neighbours within the radius (28 at 3.1 l0). The list width is
+    ⌈margin N0⌉: the measured maximum on a spun-up dam break is 1.11 N0, and a compressed flow that exceeds the
+    width is flagged (``list_overflow``) and the capacity grown, never silently truncated.
     """
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
     shape = tuple(int(s) for s in np.maximum(np.ceil((upper - lower) / cell_size), 1))
     cell_capacity = int(np.ceil(margin * (cell_size / l0 + 1) ** 2))
-    max_neighbors = int(np.ceil(margin * np.pi * (radius / l0) ** 2))
+    max_neighbors = max(1, int(np.ceil(margin * lattice_count(radius / l0 * (1 + 1e-12)))))
     return CellGrid((float(lower[0]), float(lower[1])), float(cell_size), shape, cell_capacity, max_neighbors)
 
 
@@ -87,6 +98,8 @@ class NeighborList(NamedTuple):
         list_overflow: () bool, a particle had more than K neighbours.
         max_cell_count: () int, the fullest cell (to size a grown capacity).
         max_count: () int, the largest neighbour count.
+        cell_xy: ((N,), (N,)) int32 cell coordinates (ix, iy) of every particle, as ``cell_coords`` gives them
+            (the multigrid preconditioner's aggregates reuse them).
     """
 
     idx: jax.Array
@@ -95,6 +108,7 @@ class NeighborList(NamedTuple):
     list_overflow: jax.Array
     max_cell_count: jax.Array
     max_count: jax.Array
+    cell_xy: tuple[jax.Array, jax.Array] | None = None
 
 
 def cell_coords(pos, grid: CellGrid):
@@ -165,6 +179,7 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
         list_overflow=max_count > k_cap,
         max_cell_count=max_cell_count,
         max_count=max_count,
+        cell_xy=(ix, iy),
     )
 
 
