@@ -74,11 +74,17 @@ def kdtree_sets(pos, active, radius) -> list[set[int]] | None:
 
 
 def true_cell_counts(pos, active, grid) -> np.ndarray:
+    """Active particles in every run of three cells (ix, iy - 1 .. iy + 1) of one column: what
+    ``cell_capacity`` must hold (NumPy, independent of the build)."""
     pos = np.asarray(pos)
     ix = np.clip(np.floor((pos[0] - grid.origin[0]) / grid.cell_size).astype(int), 0, grid.shape[0] - 1)
     iy = np.clip(np.floor((pos[1] - grid.origin[1]) / grid.cell_size).astype(int), 0, grid.shape[1] - 1)
     cell = (ix * grid.shape[1] + iy)[active]
-    return np.bincount(cell, minlength=grid.n_cells)
+    per_cell = np.bincount(cell, minlength=grid.n_cells).reshape(grid.shape)
+    runs = per_cell.copy()
+    runs[:, 1:] += per_cell[:, :-1]
+    runs[:, :-1] += per_cell[:, 1:]
+    return runs.reshape(-1)
 
 
 def base_grid(radius=RE):
