@@ -58,7 +58,7 @@ class CellGrid:
         )
 
     def grown(self, cell_overflow: bool, list_overflow: bool, max_cell_count: int, max_count: int) -> CellGrid:
-        """The capacities after an overflow: 25 % above the fullest cell and the longest list seen, and at least
+        """The capacities after an overflow: 25 % above the fullest three-cell run and the longest list seen, and at least
         4 more slots in whichever overflowed (never smaller than now)."""
         cells = max(self.cell_capacity, int(math.ceil(1.25 * int(max_cell_count))))
         width = max(self.max_neighbors, int(math.ceil(1.25 * int(max_count))))
