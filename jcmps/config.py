@@ -84,6 +84,24 @@ class Scheme:
         closed_compatibility: in a PPE without any Dirichlet row (a closed tank), remove the net source of the
             unknown rows in proportion to κ (``jcmps.ppe.closed_domain_compatibility``): the gas pressure level of
             a rigid closed box no longer integrates the discrete divergence error.
+        xsph: ε of an XSPH advection velocity for the gas phases (Monaghan 1989): gas particles move with
+            û_i = u_i + ε (1/n0) Σ_j w_ij (u_j − u_i) over their gas neighbours j within re_n, the momentum velocity
+            u_i itself is unchanged; w symmetric and equal gas masses, so Σ_i m (û_i − u_i) = 0 (the advection
+            keeps the gas's mean motion) and a uniform flow is not altered. 0 (the default) is off.
+        mixture_kappa: with ``multiphase``, fluid particles with neighbours of another phase take the Shepard
+            average of κ = 1/(ρ0 Cs²) over their neighbourhood (Wood's mixture compressibility,
+            ``jcmps.multiphase.mixture_compressibility``) in the PPE diagonal and source; walls stay rigid.
+        surface_gas_volume: with ``multiphase``, the free-surface test counts each gas neighbour with its volume
+            relative to the lattice, n0/n_j (at most 1/surface_beta_gas), so that a particle facing an expanded gas
+            is not taken for a free surface (p = 0 inside a pressurised gas film); see
+            ``jcmps.multiphase.volume_weighted_surface_terms``. Off (the default): plain counts.
+        adaptive_dt: velocity Courant number C of a per-step time step Δt_k = min(Δt, C l0 / max_i |u_i^k|) over
+            fluid particles (Δt = ``run.dt`` or the scene's time step, the upper bound), floored at
+            ``adaptive_dt_min`` Δt; 0 (the default) keeps the fixed Δt. ``Simulation.run`` then steps until t_end
+            is reached (the step count is not known in advance); fixed-count drivers (``jcmps.batch``,
+            ``jcmps.differentiable``) still run their step count.
+        adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
+            is then stopped by the l0-per-step check, as with a fixed step).
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -114,6 +132,11 @@ class Scheme:
     shifting_phases: Literal["gas", "fluid"] = "gas"
     shifting_max: float = 0.1
     closed_compatibility: bool = False
+    xsph: float = 0.0
+    surface_gas_volume: bool = False
+    mixture_kappa: bool = False
+    adaptive_dt: float = 0.0
+    adaptive_dt_min: float = 0.01
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -125,6 +148,9 @@ class Scheme:
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
         _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)
+        _check_range("scheme.xsph", self.xsph, 0.0, 1.0)
+        _check_range("scheme.adaptive_dt", self.adaptive_dt, 0.0, 1.0)
+        _check_range("scheme.adaptive_dt_min", self.adaptive_dt_min, 0.0, 1.0, low_open=True)
         _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
         _check_range("scheme.density_relaxation", self.density_relaxation, 0.0, 1.0)
         _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)

@@ -16,6 +16,20 @@ All of them are compiled only when ``Scheme.multiphase`` is on; a single-phase s
   concentration C = n/n0 and ⟨∇C⟩_i = (d/n0) Σ_j r_ij w_ij / r² over every particle (fluid of either phase, wall,
   dummy) within re: zero on a regular lattice, pointing towards crowded neighbours, so the shift evens out the
   distribution without moving particles into walls or the other phase. |δr_i| ≤ δ_max l0.
+* **XSPH advection of the gas** (Monaghan 1989): û_i = u_i + ε (1/n0) Σ_j w_ij (u_j − u_i) over gas neighbours j;
+  w_ij = w_ji and equal gas masses, so Σ_i (û_i − u_i) = 0 over the gas: the correction redistributes the
+  advection velocity between neighbours (no particle streams through its neighbours) without a net drift.
+* **Mixture compressibility at the interface** (``scheme.mixture_kappa``, Wood's equation for a mixture,
+  1/(ρ c²) = Σ_k α_k /(ρ_k c_k²)): at a fluid particle with neighbours of another phase, κ̃_i is the Shepard
+  average Σ_j W_ij κ_j / Σ_j W_ij over i (W = 1) and its fluid neighbours, W = (1 − r/re)², the volume fraction
+  of each phase in the particle's neighbourhood standing for α_k. Without it, a liquid row whose neighbourhood
+  contains compressed gas particles reads the gas compression as its own and, with κ_l ≪ κ_g, answers with a
+  liquid-scale pressure that pushes the liquid front into the gas.
+* **Volume-weighted free-surface test** (``scheme.surface_gas_volume``): the count test n_i < β n0 and the
+  asymmetry |(1/n0) Σ w_ij e_ij| take a liquid particle facing an *expanded* gas (fewer gas particles per area)
+  for a free surface, and set p = 0 inside a pressurised gas film. Weighting each gas neighbour by its volume
+  relative to the lattice, V_j = n0/n_j (capped at 1/β_gas), gives ñ_i = Σ_j V_j w_ij and
+  |(1/n0) Σ_j V_j w_ij e_ij|, which see the gas as the continuum it represents; void still has no particles.
 * **Phase area**: the area (2D volume) of a particle is l0² / (1 + s (n_i/n0 − 1)); summed per phase it tracks
   each phase's volume.
 """
@@ -101,3 +115,31 @@ def shift(pairs: ops.Pairs, re: float, n0: float, l0: float, include, alpha: flo
     limit = max_shift * l0
     factor = jnp.where(size > limit, limit / jnp.where(size > 0, size, 1.0), 1.0)
     return d * factor
+
+
+def xsph_correction(vel, pairs: ops.Pairs, re: float, n0: float, gas, eps: float):
+    """(2, N) XSPH correction û_i − u_i = ε (1/n0) Σ_j w_ij (u_j − u_i) over gas i and gas neighbours j (0 else)."""
+    w = ops.pair_weights(pairs, re, gas) / n0
+    du = jnp.stack([jnp.sum(w * (vel[c][pairs.j] - vel[c][:, None]), axis=1) for c in range(2)])
+    return jnp.where(gas, eps * du, 0.0)
+
+
+def volume_weighted_surface_terms(pairs: ops.Pairs, re: float, n0: float, include, gas, n, cap: float):
+    """(ñ, asymmetry) with gas neighbours weighted by V_j = min(n0/n_j, cap), other neighbours by 1:
+    ñ_i = Σ_j V_j w_ij, a_i = |(1/n0) Σ_j V_j w_ij r_ij/r|."""
+    vol = jnp.where(gas, jnp.minimum(n0 / jnp.maximum(n, 1e-12), cap), 1.0)
+    w = ops.pair_weights(pairs, re, include) * vol[pairs.j]
+    ax = jnp.sum(w * pairs.dx / pairs.r, axis=1) / n0
+    ay = jnp.sum(w * pairs.dy / pairs.r, axis=1) / n0
+    return jnp.sum(w, axis=1), jnp.sqrt(ax * ax + ay * ay)
+
+
+def mixture_compressibility(pairs: ops.Pairs, kappa0, fluid, re: float):
+    """κ̃ (N,): Shepard average Σ W κ_j / Σ W over i (W = 1) and its fluid neighbours, W = (1 − r/re)², at fluid
+    particles with a neighbour of another compressibility; κ0 elsewhere (pure phases are unchanged)."""
+    m = ops.within(pairs, re, fluid)
+    w = jnp.where(m, (1.0 - pairs.r / re) ** 2, 0.0)
+    kj = kappa0[pairs.j]
+    mixed = jnp.any(m & (kj != kappa0[:, None]), axis=1)
+    avg = (kappa0 + jnp.sum(w * kj, axis=1)) / (1.0 + jnp.sum(w, axis=1))
+    return jnp.where(mixed & fluid, avg, kappa0)

@@ -362,8 +362,12 @@ class Simulation:
         chunk_wall: list[float] = []
         last_rec = None
         t0 = time.perf_counter()
+        adaptive = cfg.scheme.adaptive_dt > 0
         try:
-            for c in range(c0, n_chunks):
+            c = c0 - 1
+            # fixed Δt: n_chunks chunks; adaptive Δt (scheme.adaptive_dt): chunks until t_end is reached
+            while (float(state.time) < t_end - 0.5 * self.dt) if adaptive else (c + 1 < n_chunks):
+                c += 1
                 tc = time.perf_counter()
                 new_state, rec = self._chunk(state, chunk)
                 chunk_wall.append(time.perf_counter() - tc)
@@ -381,7 +385,8 @@ class Simulation:
                 state = new_state
                 if writer:
                     writer.append_records(rec)
-                    if (c + 1) % snap_every == 0 or c == n_chunks - 1:
+                    if (c + 1) % snap_every == 0 or c == n_chunks - 1 or (
+                            adaptive and float(state.time) >= t_end - 0.5 * self.dt):
                         writer.snapshot(state, self.model.grid)
                 if bar:
                     bar.update(chunk)
@@ -476,7 +481,9 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
         return f"particle {i} ({phase_of(i)})" if phase_of is not None and i >= 0 else f"particle {i}"
 
     bad_finite = ~np.asarray(rec.finite)
-    bad_speed = np.asarray(rec.max_speed) > speed_limit
+    # with scheme.adaptive_dt a step of Δt_k = dt_ratio Δt moves a particle l0 at speed_limit / dt_ratio
+    step_limit = speed_limit / np.asarray(getattr(rec, "dt_ratio", 1.0))
+    bad_speed = np.asarray(rec.max_speed) > step_limit
     bad_dense = np.asarray(rec.n_ratio_max) > solver.max_n_ratio
     bad_sparse = np.asarray(rec.n_ratio_min) < solver.min_n_ratio
     bad_ppe = ~np.asarray(rec.converged) if solver.stop_on_failure else np.zeros_like(bad_finite)
@@ -495,7 +502,7 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
         return k, msg
     if bad_speed[k]:
         return k, (f"fluid {who(rec.fastest[k])} moves at {float(rec.max_speed[k]):.3g} m/s, more than l0 per "
-                   f"step (limit {speed_limit:.3g} m/s): blow-up")
+                   f"step (limit {float(np.broadcast_to(step_limit, bad_speed.shape)[k]):.3g} m/s): blow-up")
     if bad_dense[k]:
         return k, (f"fluid {who(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
                    f"n0, above solver.max_n_ratio = {solver.max_n_ratio:g} (particles piled up): blow-up")

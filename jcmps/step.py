@@ -127,6 +127,14 @@ class StepRecord(NamedTuple):
     nonfinite_count: jax.Array
     nonfinite_particle: jax.Array
     nonfinite_quantity: jax.Array
+    dt_ratio: jax.Array  # Δt of this step / the run's Δt (1 unless scheme.adaptive_dt)
+
+
+def adaptive_time_step(vel, fluid, dt_max, l0: float, courant: float, floor: float):
+    """Δt_k = min(Δt_max, C l0 / max_i |u_i|) over fluid particles, at least floor · Δt_max (C = ``courant``)."""
+    speed = jnp.sqrt(jnp.max(jnp.where(fluid, jnp.sum(vel * vel, axis=0), 0.0)))
+    dt = jnp.where(speed * dt_max > courant * l0, courant * l0 / jnp.maximum(speed, 1e-300), dt_max)
+    return jnp.maximum(dt, floor * dt_max)
 
 
 def body_forces(p, state: State, n_bodies: int):
@@ -145,14 +153,15 @@ def body_peaks(p, state: State, n_bodies: int):
         if n_bodies else jnp.zeros((0,))
 
 
-def advance_bodies(state: State, force, phys: Physics, model: Model):
+def advance_bodies(state: State, force, phys: Physics, model: Model, dt=None):
     """V^{k+1} of every body: its prescribed velocity at t^{k+1}, or V^k + Δt (g + F/M) in free fall."""
+    dt = phys.dt if dt is None else dt
     out = []
     for b, motion in enumerate(model.bodies):
         if motion.mode == "free":
-            out.append(state.body_vel[b] + phys.dt * (phys.gravity + force[b] / motion.mass))
+            out.append(state.body_vel[b] + dt * (phys.gravity + force[b] / motion.mass))
         else:
-            out.append(motion.prescribed_velocity(state.time + phys.dt))
+            out.append(motion.prescribed_velocity(state.time + dt))
     return jnp.stack(out) if out else jnp.zeros((0, 2))
 
 
@@ -180,8 +189,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     active = kind != INACTIVE
     member = fluid | (kind == WALL)  # particles that carry a pressure
     solid = (kind == WALL) | (kind == DUMMY)
-    dt = phys.dt
     vel, pos = state.vel, state.pos
+    if sch.adaptive_dt > 0:
+        dt = adaptive_time_step(vel, fluid, phys.dt, model.l0, sch.adaptive_dt, sch.adaptive_dt_min)
+    else:
+        dt = phys.dt
 
     # 1-2. body force, predicted geometry, neighbours
     vel_pred = jnp.where(fluid, vel + dt * phys.gravity[:, None], vel)
@@ -206,7 +218,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         rho_wall = mp.wall_density(pairs, rho0, fluid, model.re_n, rho0)
         rho = jnp.where(fluid, rho_fluid, rho_wall)
         # wall rows are rigid (κ = 0): a wall borrowing its gas neighbours' κ adds a spurious compliance ∝ l0
-        kappa = jnp.where(fluid, kappa0, 0.0)
+        kappa_fluid = mp.mixture_compressibility(pairs, kappa0, fluid, model.re_n) if sch.mixture_kappa else kappa0
+        kappa = jnp.where(fluid, kappa_fluid, 0.0)
     else:
         gas = jnp.zeros_like(fluid)
         rho = rho0
@@ -214,9 +227,15 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
 
     # 4. free surface (against void: an expanded gas is not a free surface) and source
     n_small = ops.number_density(pairs, model.re_n, active)
-    lopsided = ops.asymmetry(pairs, model.re_n, model.n0_n, active) > sch.surface_asymmetry
+    if sch.multiphase and sch.surface_gas_volume:
+        # an expanded gas neighbour stands for its larger volume, not for void (mp.volume_weighted_surface_terms)
+        n_test, asym = mp.volume_weighted_surface_terms(pairs, model.re_n, model.n0_n, active, gas, n_small,
+                                                        1.0 / sch.surface_beta_gas)
+    else:
+        n_test, asym = n_small, ops.asymmetry(pairs, model.re_n, model.n0_n, active)
+    lopsided = asym > sch.surface_asymmetry
     sparse = n_small < jnp.where(gas, sch.surface_beta_gas, sch.surface_beta_low) * model.n0_n
-    surface = member & (n_small < sch.surface_beta * model.n0_n) & (lopsided | sparse)
+    surface = member & (n_test < sch.surface_beta * model.n0_n) & (lopsided | sparse)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
     if sch.source == "hs":
         dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
@@ -280,7 +299,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     # rigid bodies: force at the new pressure, new body velocity, carried by the body's particles
     n_bodies = len(model.bodies)
     force = body_forces(p, state, n_bodies)
-    body_vel = advance_bodies(state, force, phys, model)
+    body_vel = advance_bodies(state, force, phys, model, dt)
     if n_bodies:
         on_body = state.body >= 0
         vel_new = jnp.where(on_body, body_vel[jnp.maximum(state.body, 0)].T, vel_new)
@@ -289,7 +308,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         body_pos = state.body_pos
 
     # 8. positions (plus the optional particle shift); fluid that leaves the domain is deactivated and counted
-    pos_new = pos + dt * vel_new
+    if sch.multiphase and sch.xsph > 0:
+        pos_new = pos + dt * (vel_new + mp.xsph_correction(vel_new, pairs, model.re_n, model.n0_n, gas, sch.xsph))
+    else:
+        pos_new = pos + dt * vel_new
     if sch.shifting > 0:
         shifted = fluid & ~surface & (gas if sch.shifting_phases == "gas" else True)
         delta = mp.shift(pairs, model.re_n, model.n0_n, model.l0, active, sch.shifting, sch.shifting_max)
@@ -350,6 +372,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         body_peak=body_peaks(p, state, n_bodies),
         p_max=jnp.max(jnp.where(member, p, -jnp.inf)),
         **_blowup_diagnostics(n_small / model.n0_n, fluid, surface, p, pos_new, vel_new),
+        dt_ratio=dt / phys.dt,
     )
     return new, rec
 

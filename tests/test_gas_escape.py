@@ -1,0 +1,80 @@
+"""Options for liquid–gas flows in which gas escapes: XSPH advection of the gas and the adaptive time step."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcmps import multiphase as mp, neighbors, operators as ops
+from jcmps.config import ConfigError
+from jcmps.scenes.geometry import block
+from jcmps.simulation import Simulation, load_config
+from jcmps.step import adaptive_time_step
+
+N0 = 6.5397  # n0 at re = 2.1 l0 (lattice, l0 = 1)
+
+
+def _lattice(nx=12, ny=12, jitter=0.0, seed=0):
+    pos = np.asarray(block(0.0, 0.0, nx, ny, 1.0))
+    pos = pos + jitter * np.random.default_rng(seed).uniform(-1, 1, pos.shape)
+    pos = jnp.asarray(pos)
+    grid = neighbors.make_grid((-1, -1), (nx + 1, ny + 1), 3.1, 1.0, 3.1)
+    nl = neighbors.build(pos, jnp.ones(pos.shape[1], bool), grid, 3.1)
+    return pos, ops.pair_geometry(pos, nl.idx)
+
+
+def test_xsph_keeps_uniform_and_linear_flow_and_the_gas_momentum():
+    """û − u = ε (1/n0) Σ w (u_j − u_i): zero for a uniform flow, zero for a linear flow at an interior lattice
+    particle, zero on liquid particles, summing to zero over the gas (w symmetric), and it reduces velocity noise."""
+    pos, pairs = _lattice(12, 12)
+    n = pos.shape[1]
+    gas = jnp.asarray(np.asarray(pos[1]) >= 6.0)  # upper half gas, lower half liquid
+    uniform = jnp.stack([jnp.full(n, 3.0), jnp.full(n, -2.0)])
+    assert np.abs(np.asarray(mp.xsph_correction(uniform, pairs, 2.1, N0, gas, 0.5))).max() < 1e-12
+    shear = jnp.stack([0.7 * pos[1], -0.2 * pos[0]])
+    d = np.asarray(mp.xsph_correction(shear, pairs, 2.1, N0, gas, 0.5))
+    i = int(np.argmin(np.hypot(pos[0] - 6.0, pos[1] - 9.0)))  # gas particle with a full, symmetric neighbourhood
+    assert np.hypot(*d[:, i]) < 1e-12
+    # random velocities on a jittered cloud: no net drift of the gas, liquid untouched, noise damped
+    pos, pairs = _lattice(12, 12, jitter=0.2, seed=1)
+    gas = jnp.asarray(np.asarray(pos[1]) >= 6.0)
+    u = jnp.asarray(np.random.default_rng(2).normal(size=(2, n)))
+    d = np.asarray(mp.xsph_correction(u, pairs, 2.1, N0, gas, 0.5))
+    g = np.asarray(gas)
+    assert np.abs(d[:, ~g]).max() == 0.0
+    assert np.abs(d[:, g].sum(axis=1)).max() < 1e-12 * np.abs(d).sum()
+    un, ug = np.asarray(u)[:, g], (np.asarray(u) + d)[:, g]
+    assert np.var(ug - ug.mean(1, keepdims=True)) < 0.7 * np.var(un - un.mean(1, keepdims=True))
+
+
+def test_adaptive_time_step_is_the_courant_limit_between_its_bounds():
+    fluid = jnp.array([True, True, False])
+    vel = jnp.array([[1.0, -3.0, 500.0], [0.0, 4.0, 0.0]])  # fastest fluid particle 5 m/s (the wall is ignored)
+    assert float(adaptive_time_step(vel, fluid, 1e-3, 0.01, 0.2, 0.01)) == pytest.approx(0.2 * 0.01 / 5.0)
+    assert float(adaptive_time_step(vel, fluid, 1e-4, 0.01, 0.2, 0.01)) == pytest.approx(1e-4)  # slow: Δt_max
+    assert float(adaptive_time_step(100 * vel, fluid, 1e-3, 0.01, 0.2, 0.1)) == pytest.approx(1e-4)  # the floor
+    assert float(adaptive_time_step(0 * vel, fluid, 1e-3, 0.01, 0.2, 0.01)) == pytest.approx(1e-3)  # at rest
+
+
+def test_adaptive_run_keeps_the_courant_number_and_reaches_t_end():
+    """Piston pushed at 1 m/s (l0 = 1 cm, scene Δt = 0.13 ms, Courant 0.013): with adaptive_dt = 0.01 every step
+    has max|u^k| Δt_k ≤ 0.01 l0, the recorded times are the sum of the steps, and the run reaches t_end."""
+    cfg = load_config("piston", ["l0=0.01", "params.v0=1.0", "params.liquid_height=0.05", "params.gas_thickness=0.05", "run.t_end=0.002",
+                                 "run.output_interval=0", "scheme.adaptive_dt=0.01"])
+    sim = Simulation(cfg)
+    res = sim.run(progress=False)
+    rec = res.records
+    dt = np.asarray(rec.dt_ratio) * sim.dt
+    assert dt.max() < sim.dt  # the limit is active
+    t = np.asarray(rec.time)
+    np.testing.assert_allclose(np.diff(t), dt[1:], rtol=1e-9)
+    speed_before = np.concatenate([[1.0], np.asarray(rec.max_speed)[:-1]])
+    assert np.all(speed_before * dt <= 0.01 * sim.setup.l0 * (1 + 1e-9))
+    assert t[-1] >= cfg.run.t_end - 0.5 * sim.dt
+
+
+def test_gas_escape_options_reject_bad_values():
+    for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0"):
+        with pytest.raises(ConfigError):
+            load_config("piston", [bad])
