@@ -78,3 +78,46 @@ def test_gas_escape_options_reject_bad_values():
     for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0"):
         with pytest.raises(ConfigError):
             load_config("piston", [bad])
+
+
+def test_mixture_compressibility_is_the_neighbourhood_average_at_the_interface_only():
+    """Wood's κ̃: pure-phase particles keep κ0 exactly; across a flat interface κ̃ rises monotonically from the
+    liquid's to the gas's value, strictly between the two on both sides of it."""
+    pos, pairs = _lattice(12, 12)
+    gas = np.asarray(pos[1]) >= 6.0
+    k_l, k_g = 1e-7, 7.2e-6
+    kappa0 = jnp.asarray(np.where(gas, k_g, k_l))
+    k = np.asarray(mp.mixture_compressibility(pairs, kappa0, jnp.ones(pos.shape[1], bool), 2.1))
+    y = np.asarray(pos[1])
+    far = np.abs(y - 5.5) > 2.5
+    assert np.array_equal(k[far], np.asarray(kappa0)[far])
+    column = np.isclose(np.asarray(pos[0]), 6.0)
+    order = np.argsort(y[column])
+    kc = k[column][order]
+    assert np.all(np.diff(kc) >= 0)
+    at_interface = kc[(y[column][order] == 5.0) | (y[column][order] == 6.0)]
+    assert np.all((at_interface > k_l) & (at_interface < k_g))
+
+
+def test_expanded_gas_is_not_void_for_the_volume_weighted_surface_test():
+    """Liquid lattice (spacing 1) under a gas stretched by 1.25 in y: the count test takes the liquid's top row for
+    a free surface (n < 0.97 n0 and lopsided); weighting each gas neighbour by n0/n_j it is not, while the same
+    row facing void still is."""
+    liquid = np.asarray(block(0.0, 0.0, 16, 8, 1.0))
+    gas = (np.asarray(block(0.0, 0.0, 16, 8, 1.0)) - [[0.0], [0.5]]) * [[1.0], [1.25]] + [[0.0], [8.75]]
+    for with_gas in (True, False):
+        pos = jnp.asarray(np.concatenate([liquid, gas], axis=1) if with_gas else liquid)
+        is_gas = jnp.asarray(np.arange(pos.shape[1]) >= liquid.shape[1])
+        grid = neighbors.make_grid((-1, -1), (17, 20), 3.1, 1.0, 3.1)
+        nl = neighbors.build(pos, jnp.ones(pos.shape[1], bool), grid, 3.1)
+        pairs = ops.pair_geometry(pos, nl.idx)
+        everyone = jnp.ones(pos.shape[1], bool)
+        n = ops.number_density(pairs, 2.1, everyone)
+        nv, av = mp.volume_weighted_surface_terms(pairs, 2.1, N0, everyone, is_gas, n, 2.0)
+        i = int(np.argmin(np.hypot(pos[0] - 8.5, pos[1] - 7.5)))  # liquid top row, mid-width
+        count_says_surface = n[i] < 0.97 * N0 and ops.asymmetry(pairs, 2.1, N0, everyone)[i] > 0.1
+        volume_says_surface = nv[i] < 0.97 * N0 and av[i] > 0.1
+        if with_gas:
+            assert bool(count_says_surface) and not bool(volume_says_surface)
+        else:
+            assert bool(volume_says_surface)
