@@ -307,7 +307,7 @@ class Control(NamedTuple):
 
 def blowup(rec: StepRecord, solver, speed_limit) -> jax.Array:
     """True where a step shows a blow-up by the criteria of ``simulation._first_bad_step``."""
-    bad = ~rec.finite | (rec.max_speed > speed_limit) | (rec.n_ratio_max > solver.max_n_ratio) \
+    bad = ~rec.finite | (rec.max_speed * rec.dt_ratio > speed_limit) | (rec.n_ratio_max > solver.max_n_ratio) \
         | (rec.n_ratio_min < solver.min_n_ratio)
     if solver.stop_on_failure:
         bad = bad | ~rec.converged
