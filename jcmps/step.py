@@ -14,6 +14,10 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 7. collision (opt.):  pairwise impulse for approaching pairs closer than 0.5 l0
 8. position:          r^{k+1} = r^k + Δt u^{k+1}; fluid leaving the domain is deactivated and counted
 
+Optional (static, off by default): Δt_k = min(Δt, C l0/max|u^k|) per step (``scheme.adaptive_dt``); XSPH advection
+of the gas in 8 (``scheme.xsph``); Wood's mixture κ at interface rows (``scheme.mixture_kappa``) and a free-surface
+test with gas neighbours weighted by their volume (``scheme.surface_gas_volume``), see ``jcmps.multiphase``.
+
 All operators of one step are evaluated on the predicted geometry r*, so one neighbour list serves the step.
 Wall and dummy particles move with their prescribed velocity (zero for a fixed tank). A rigid body's particles
 move with the body's velocity V^{k+1}: prescribed, or V^{k+1} = V^k + Δt (g + F/M) with the fluid force
