@@ -372,8 +372,10 @@ class Simulation:
             while (float(state.time) < t_end - 0.5 * self.dt) if adaptive else (c + 1 < n_chunks):
                 c += 1
                 tc = time.perf_counter()
-                n_active = min(chunk, n_total - c * chunk)  # the last chunk may end early, exactly at t_end
-                new_state, rec = self._chunk(state, chunk, n_active)
+                # the last chunk ends early: on step n_total (fixed Δt), or once t_end is reached (adaptive Δt)
+                n_active = chunk if adaptive else min(chunk, n_total - c * chunk)
+                new_state, rec = self._chunk(state, chunk, n_active, t_end - 0.5 * self.dt if adaptive else None)
+                n_active = len(rec.time)
                 chunk_wall.append(time.perf_counter() - tc)
                 bad = _first_bad_step(rec, cfg.solver, self.setup.l0 / self.dt, last_rec, self._phase_of)
                 if bad is not None:
@@ -446,15 +448,20 @@ class Simulation:
             n_left=jnp.asarray(int(snap["n_left"]), dtype=jnp.int32),
         )
 
-    def _chunk(self, state: State, n: int, n_active: int | None = None) -> tuple[State, StepRecord]:
-        """One compiled chunk of ``n`` steps of which the first ``n_active`` (default all) are taken; on a
-        neighbour-capacity overflow, grow the capacity and redo it. Returns the records of the steps taken."""
+    def _chunk(self, state: State, n: int, n_active: int | None = None, t_stop: float | None = None
+               ) -> tuple[State, StepRecord]:
+        """One compiled chunk of ``n`` steps, of which the first ``n_active`` (default all) are taken, and only
+        while the time is below ``t_stop`` (default no limit); on a neighbour-capacity overflow, grow the capacity
+        and redo it. Returns the records of the steps taken."""
         n_active = n if n_active is None else n_active
+        t_stop = math.inf if t_stop is None else t_stop
         while True:
-            new_state, rec = run_chunk(state, self.physics, self.model, n, jnp.asarray(n_active, jnp.int32))
+            new_state, rec = run_chunk(state, self.physics, self.model, n, jnp.asarray(n_active, jnp.int32),
+                                       jnp.asarray(t_stop, state.time.dtype))
             rec = jax.device_get(rec)
-            if n_active < n:
-                rec = jax.tree.map(lambda a: a[:n_active], rec)
+            taken = int(np.sum(np.asarray(rec.time) > 0))  # skipped steps report time 0; taken ones are later
+            if taken < n:
+                rec = jax.tree.map(lambda a, k=taken: a[:k], rec)
             if not (rec.cell_overflow.any() or rec.list_overflow.any()):
                 return new_state, rec
             g = self.model.grid.grown(rec.cell_overflow.any(), rec.list_overflow.any(), rec.max_cell_count.max(),

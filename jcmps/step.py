@@ -399,22 +399,27 @@ def _blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.A
 
 @functools.partial(jax.jit, static_argnames=("model", "n_steps"))
 def run_chunk(state: State, phys: Physics, model: Model, n_steps: int,
-              n_active: jax.Array | int | None = None) -> tuple[State, StepRecord]:
+              n_active: jax.Array | int | None = None, t_stop: jax.Array | float | None = None
+              ) -> tuple[State, StepRecord]:
     """``n_steps`` steps in one compiled ``lax.scan``; returns the final state and the stacked step records.
 
-    With ``n_active`` (traced, so any value reuses the same compiled chunk) only the first ``n_active`` steps are
-    taken: the later ones leave the state as it is and report zero records, which the caller drops. This lets a
-    run end exactly on its last step without compiling a shorter chunk.
+    With ``n_active`` and/or ``t_stop`` (traced, so any value reuses the same compiled chunk) a step is taken only
+    while its index is below ``n_active`` and the time is below ``t_stop``: the later ones leave the state as it
+    is and report zero records (time 0), which the caller drops. This lets a run end on the first step at or
+    after its end time without compiling a shorter chunk.
     """
-    if n_active is None:
+    if n_active is None and t_stop is None:
         def body(s, _):
             return step(s, phys, model)
 
         return jax.lax.scan(body, state, None, length=n_steps)
 
+    n_active = n_steps if n_active is None else n_active
+    t_stop = jnp.inf if t_stop is None else t_stop
     blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(lambda s: step(s, phys, model), state)[1])
 
     def masked(s, i):
-        return jax.lax.cond(i < n_active, lambda t: step(t, phys, model), lambda t: (t, blank), s)
+        go = (i < n_active) & (s.time < t_stop)
+        return jax.lax.cond(go, lambda t: step(t, phys, model), lambda t: (t, blank), s)
 
     return jax.lax.scan(masked, state, jnp.arange(n_steps))

@@ -59,7 +59,8 @@ def test_adaptive_time_step_is_the_courant_limit_between_its_bounds():
 
 def test_adaptive_run_keeps_the_courant_number_and_reaches_t_end():
     """Piston pushed at 1 m/s (l0 = 1 cm, scene Δt = 0.13 ms, Courant 0.013): with adaptive_dt = 0.01 every step
-    has max|u^k| Δt_k ≤ 0.01 l0, the recorded times are the sum of the steps, and the run reaches t_end."""
+    has max|u^k| Δt_k ≤ 0.01 l0, the recorded times are the sum of the steps, and the run stops on reaching
+    t_end (the last chunk stops early)."""
     cfg = load_config("piston", ["l0=0.01", "params.v0=1.0", "params.liquid_height=0.05", "params.gas_thickness=0.05", "run.t_end=0.002",
                                  "run.output_interval=0", "scheme.adaptive_dt=0.01"])
     sim = Simulation(cfg)
@@ -71,7 +72,7 @@ def test_adaptive_run_keeps_the_courant_number_and_reaches_t_end():
     np.testing.assert_allclose(np.diff(t), dt[1:], rtol=1e-9)
     speed_before = np.concatenate([[1.0], np.asarray(rec.max_speed)[:-1]])
     assert np.all(speed_before * dt <= 0.01 * sim.setup.l0 * (1 + 1e-9))
-    assert t[-1] >= cfg.run.t_end - 0.5 * sim.dt
+    assert cfg.run.t_end - 0.5 * sim.dt <= t[-1] < cfg.run.t_end + 0.5 * sim.dt  # stops on reaching t_end
 
 
 def test_gas_escape_options_reject_bad_values():
