@@ -1,9 +1,15 @@
-"""Rigid bodies: plates, wedges and any convex polygon, made of wall and dummy particles that move as one.
+"""Rigid bodies: plates, wedges and any simple (non-self-intersecting) polygon, made of wall and dummy particles
+that move as one.
 
-A body is the boundary of a convex polygon sampled at its vertices and at spacing ≈ l0 along its edges (its WALL
-layer, which carries pressure and an outward normal times its length element, n_i ΔS_i) and the same polygon
-offset inwards by k l0, k = 1 .. DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. Bodies translate (no rotation: symmetric
-plates and wedges falling vertically), per unit span in 2D.
+A body is the boundary of a polygon sampled at its vertices and at spacing ≈ l0 along its edges (its WALL layer,
+which carries pressure and an outward normal times its length element, n_i ΔS_i) and the same polygon offset
+inwards by k l0, k = 1 .. DUMMY_LAYERS (its DUMMY layers), as far as the polygon is thick enough. A convex polygon's
+offset is again a convex polygon (dropped as a whole once it collapses); a non-convex polygon's offset (every edge
+moved inwards by k l0, consecutive edges joined at their lines' intersection) is sampled the same way and keeps only
+the points that lie inside the body at least (k − ½) l0 from its boundary (so a thin part or a notch, where the
+offset folds over itself, gets no dummy closer to the surface than the layer it stands for). A self-intersecting
+polygon is refused. Bodies translate (no rotation: symmetric plates and wedges falling vertically), per unit span
+in 2D.
 
 Motion ([recon], METHOD.md section 4), within the same time step as the fluid:
 
@@ -80,6 +86,91 @@ def convex_ccw(vertices) -> np.ndarray:
     return v
 
 
+def _segments_cross(a, b, c, d) -> bool:
+    """True where the closed segments ab and cd share a point (touching and collinear overlap included)."""
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    def on(p, q, r):  # r on segment pq, given collinear
+        return min(p[0], q[0]) <= r[0] <= max(p[0], q[0]) and min(p[1], q[1]) <= r[1] <= max(p[1], q[1])
+
+    scale = max(np.max(np.abs([a, b, c, d])), 1.0) ** 2 * 1e-14
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    s1, s2, s3, s4 = (0 if abs(o) <= scale else (1 if o > 0 else -1) for o in (o1, o2, o3, o4))
+    if s1 * s2 < 0 and s3 * s4 < 0:
+        return True
+    return ((s1 == 0 and on(a, b, c)) or (s2 == 0 and on(a, b, d)) or (s3 == 0 and on(c, d, a))
+            or (s4 == 0 and on(c, d, b)))
+
+
+def polygon_ccw(vertices) -> np.ndarray:
+    """The vertices of a simple polygon as an (n, 2) counter-clockwise array; a clear error if there are fewer
+    than 3 finite vertices, a repeated vertex, no area, or edges that cross or touch (a self-intersecting
+    polygon)."""
+    v = np.asarray(vertices, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
+        raise ConfigError(f"a body polygon needs at least 3 finite (x, y) vertices, got {vertices!r}")
+    n = len(v)
+    e = np.roll(v, -1, axis=0) - v
+    if np.any(np.linalg.norm(e, axis=1) <= 1e-12 * max(np.max(np.abs(v)), 1.0)):
+        raise ConfigError("a body polygon has a repeated vertex (an edge of zero length)")
+    for k in range(n):
+        a, b = v[k], v[(k + 1) % n]
+        nxt = e[(k + 1) % n]  # consecutive edges must not fold back onto each other
+        cross = e[k][0] * nxt[1] - e[k][1] * nxt[0]
+        if abs(cross) <= 1e-12 * np.linalg.norm(e[k]) * np.linalg.norm(nxt) and e[k] @ nxt < 0:
+            raise ConfigError(f"a body polygon is self-intersecting: edges {k} and {(k + 1) % n} fold back")
+        for m in range(k + 2, n):
+            if k == 0 and m == n - 1:
+                continue  # adjacent through vertex 0
+            if _segments_cross(a, b, v[m], v[(m + 1) % n]):
+                raise ConfigError(f"a body polygon is self-intersecting: edges {k} and {m} cross (vertices in "
+                                  "order around the boundary, each edge meeting only its two neighbours)")
+    if abs(_orientation(v)) <= 1e-12 * max(np.max(np.abs(v)), 1.0) ** 2:
+        raise ConfigError("a body polygon must have a positive area")
+    return v if _orientation(v) > 0 else v[::-1]
+
+
+def is_convex(v: np.ndarray) -> bool:
+    """True for a CCW polygon without reflex vertices."""
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    return bool(np.all(cross >= -1e-12 * np.max(np.abs(v)) ** 2))
+
+
+def boundary_distance(pts: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(M,) signed distance of the points (2, M) to the boundary of the simple polygon v: positive inside
+    (even–odd rule), negative outside."""
+    q = pts.T[:, None, :]  # (M, 1, 2)
+    a, b = v[None, :, :], np.roll(v, -1, axis=0)[None, :, :]
+    ab = b - a
+    s = np.clip(np.sum((q - a) * ab, axis=2) / np.sum(ab * ab, axis=2), 0.0, 1.0)
+    dist = np.min(np.linalg.norm(q - (a + s[..., None] * ab), axis=2), axis=1)
+    ya, yb = a[..., 1], b[..., 1]
+    straddle = (ya > q[..., 1]) != (yb > q[..., 1])
+    x_cross = a[..., 0] + (q[..., 1] - ya) * ab[..., 0] / np.where(straddle, ab[..., 1], 1.0)
+    inside = np.sum(straddle & (q[..., 0] < x_cross), axis=1) % 2 == 1
+    return np.where(inside, dist, -dist)
+
+
+def _miter_offset(v: np.ndarray, d: float) -> np.ndarray:
+    """Every edge of the CCW polygon v moved inwards by d, consecutive edges joined where their lines meet."""
+    e = np.roll(v, -1, axis=0) - v
+    t = e / np.linalg.norm(e, axis=1, keepdims=True)
+    inward = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left of a CCW edge is inside
+    p = v + d * inward
+    out = np.empty_like(v)
+    for k in range(len(v)):  # vertex k joins edge k-1 and edge k
+        a, ta, b, tb = p[k - 1], t[k - 1], p[k], t[k]
+        den = ta[0] * tb[1] - ta[1] * tb[0]
+        if abs(den) < 1e-12:  # collinear edges: the vertex moves straight inwards
+            out[k] = b
+            continue
+        s = ((b - a)[0] * tb[1] - (b - a)[1] * tb[0]) / den
+        out[k] = a + s * ta
+    return out
+
+
 def offset_inwards(v: np.ndarray, d: float) -> np.ndarray | None:
     """The convex CCW polygon ``v`` with every edge moved inwards by d (None once it has collapsed)."""
     if d == 0:
@@ -131,14 +222,25 @@ def body_particles(vertices, l0: float, dummy_layers: int = 3) -> tuple[np.ndarr
 
     Returns (pos (2, M), kind (M,), normal_area (2, M), zero for the dummies).
     """
-    v = convex_ccw(vertices)
+    v = polygon_ccw(vertices)
+    convex = is_convex(v)
     pos, normal = sample_boundary(v, l0)
     parts_pos, parts_kind, parts_n = [pos], [np.full(pos.shape[1], WALL, np.int32)], [normal]
     for k in range(1, dummy_layers + 1):
-        inner = offset_inwards(v, k * l0)
-        if inner is None:
-            break
-        q, _ = sample_boundary(inner, l0)
+        if convex:
+            inner = offset_inwards(v, k * l0)
+            if inner is None:
+                break
+            q, _ = sample_boundary(inner, l0)
+        else:
+            inner = _miter_offset(v, k * l0)
+            keep = np.linalg.norm(np.roll(inner, -1, axis=0) - inner, axis=1) > 1e-9 * l0  # no zero-length edge
+            if keep.sum() < 3:
+                break
+            q, _ = sample_boundary(inner[keep], l0)
+            q = q[:, boundary_distance(q, v) >= (k - 0.5) * l0]
+            if q.shape[1] == 0:
+                break
         parts_pos.append(q)
         parts_kind.append(np.full(q.shape[1], DUMMY, np.int32))
         parts_n.append(np.zeros_like(q))
@@ -146,8 +248,12 @@ def body_particles(vertices, l0: float, dummy_layers: int = 3) -> tuple[np.ndarr
 
 
 def inside_polygon(pts: np.ndarray, vertices, margin: float = 0.0) -> np.ndarray:
-    """(M,) True where the points (2, M) lie inside the convex polygon grown by ``margin``."""
-    v = convex_ccw(vertices)
+    """(M,) True where the points (2, M) lie inside the polygon grown by ``margin``: for a convex polygon every
+    edge moved outwards by ``margin`` (its mitred offset), for a non-convex one the points closer than ``margin``
+    to it or inside it (a negative margin shrinks it the same way)."""
+    v = polygon_ccw(vertices)
+    if not is_convex(v):
+        return boundary_distance(pts, v) > -margin
     e = np.roll(v, -1, axis=0) - v
     t = e / np.linalg.norm(e, axis=1, keepdims=True)
     inward = np.stack([-t[:, 1], t[:, 0]], axis=1)

@@ -17,6 +17,8 @@ from jcmps.step import body_forces
 from jcmps.validate import cushion_bound
 
 WEDGE = bodies.wedge_vertices(0.0, 0.0, 0.15, 20.0, 0.04)
+L_SHAPE = [(0.0, 0.0), (0.2, 0.0), (0.2, 0.05), (0.06, 0.05), (0.06, 0.12), (0.0, 0.12)]  # one reflex vertex
+TWIN_KEEL = [(0.0, 0.02), (0.03, 0.0), (0.06, 0.02), (0.09, 0.0), (0.12, 0.02), (0.12, 0.06), (0.0, 0.06)]
 
 
 def _perimeter(v):
@@ -29,7 +31,8 @@ def _area(v):
     return 0.5 * abs(float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])))
 
 
-@pytest.mark.parametrize("vertices", [WEDGE, bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04)])
+@pytest.mark.parametrize("vertices", [WEDGE, bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04), L_SHAPE,
+                                      TWIN_KEEL[::-1]])
 def test_body_layers_lie_on_the_polygon_and_its_inward_offsets(vertices):
     l0 = 0.005
     pos, kind, normal = bodies.body_particles(vertices, l0)
@@ -62,6 +65,47 @@ def test_force_of_a_linear_pressure_is_archimedes_exactly():
     np.testing.assert_allclose(np.asarray(uniform), 0.0, atol=1e-9)
     hydro = body_forces(rho * g * (depth - state.pos[1]), state, 1)
     np.testing.assert_allclose(np.asarray(hydro)[0], [0.0, rho * g * _area(WEDGE)], rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("vertices", [L_SHAPE, TWIN_KEEL])
+def test_non_convex_force_of_a_linear_pressure_is_exact(vertices):
+    """Non-convex bodies: −Σ p n ΔS is exact for any linear p (uniform: no force; p = a + b x + c y: the
+    divergence theorem gives F = −(b, c) × area), and the dummies keep l0 clear of the surface and of each other."""
+    l0 = 0.005
+    pos, kind, normal = bodies.body_particles(vertices, l0)
+    state = make_state(pos, kind, body=np.zeros(len(kind), np.int32), normal=normal, body_vel=np.zeros((1, 2)))
+    x, y = state.pos
+    np.testing.assert_allclose(np.asarray(body_forces(jnp.full(len(kind), 1234.0), state, 1)), 0.0, atol=1e-9)
+    force = body_forces(5000.0 + 3000.0 * x - 9810.0 * y, state, 1)
+    np.testing.assert_allclose(np.asarray(force)[0], [-3000.0 * _area(vertices), 9810.0 * _area(vertices)],
+                               rtol=1e-12, atol=1e-9)
+    dist = bodies.boundary_distance(pos, bodies.polygon_ccw(vertices))
+    assert np.all(dist[kind == DUMMY] >= 0.5 * l0)
+    gaps = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=0) + np.eye(len(kind))
+    assert gaps.min() > 0.85 * l0  # no dummy piles onto another where the offset turns a reflex corner
+
+
+def test_non_convex_inside_test_keeps_the_notch_outside():
+    """The fluid in the L's notch (x > 0.06, y > 0.05) is outside the body; points near the reflex corner are
+    inside the grown polygon only within the margin, measured to the nearest edge."""
+    pts = np.array([[0.1, 0.1], [0.0605, 0.08], [0.1, 0.0505], [0.0605, 0.0505], [0.03, 0.1], [0.07, 0.06]]).T
+    np.testing.assert_array_equal(bodies.inside_polygon(pts, L_SHAPE, 0.0), [False, False, False, False, True, False])
+    np.testing.assert_array_equal(bodies.inside_polygon(pts, L_SHAPE, 0.001), [False, True, True, True, True, False])
+    dist = bodies.boundary_distance(pts, bodies.polygon_ccw(L_SHAPE))
+    np.testing.assert_allclose(dist[[0, 3, 4]], [-0.04, -0.0005, 0.02])
+
+
+@pytest.mark.parametrize("vertices, why", [
+    ([(0, 0), (1, 1), (1, 0), (0, 1)], "edges 0 and 2 cross"),  # a bow tie
+    ([(0, 0), (2, 0), (2, 1), (1, -0.5), (0, 1)], "cross"),  # an edge through the bottom
+    ([(0, 0), (2, 0), (2, 1), (1, 0), (0, 1)], "cross"),  # a vertex touching another edge
+    ([(0, 0), (1, 0), (1, 1), (1, 0.5), (1, 2), (0, 2)], "fold back"),
+    ([(0, 0), (1, 0), (1, 0), (0, 1)], "repeated vertex"),
+    ([(0, 0), (1, 1), (2, 2)], "fold back"),
+])
+def test_self_intersecting_polygons_are_refused(vertices, why):
+    with pytest.raises(ConfigError, match=why):
+        bodies.body_particles(vertices, 0.01)
 
 
 def test_body_input_errors():
