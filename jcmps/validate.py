@@ -27,7 +27,9 @@
   F = k t is reported beside it) against von Kármán's π cot²β and Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
   and C_pmax from the three wedge-face sensors (2 l0 radius): each sensor's peak of its pressure averaged over the
   time the contact point takes to cross 2 l0, the mean over the sensors, against Zhao & Faltinsen (17.8 at 20°,
-  6.93 at 30°). The metric is the C_pmax error at the finest resolution, worst of the two angles.
+  6.93 at 30°). The metric is the C_pmax error at the finest resolution, worst of the two angles. Beside it: the
+  raw sensor peaks and the median over the run's last three quarters of the largest wall-particle pressure on the
+  wedge at each step (``cp_face_peak_median``: the wetting-front particle's load, a measure of the spike).
 * ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
   air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
   exponent, the cushion pressure against the no-escape energy bound, and the plate's momentum balance.
@@ -464,12 +466,14 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     until = t <= t_end
     cp = [float(np.max(moving_average(*res.probe(n), window)[until])) / q for n in res.probe_names]
     cp_raw = [float(np.max(res.probe(n)[1][until])) / q for n in res.probe_names]
+    # the largest wall-particle pressure on the wedge at each step (it sits at the wetting front, see README)
+    face_peak = float(np.median(body["peak_pressure"][late & until])) / q
     ref = ZHAO_FALTINSEN_CPMAX[deadrise]
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
             "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp)), "cp_sensors": cp,
-            "cp_sensors_raw": cp_raw, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),
+            "cp_sensors_raw": cp_raw, "cp_face_peak_median": face_peak, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),
             "curve": (t[until] / sc["t_chine"],
                       moving_average(t, force, window)[until] / (k_w * prm.rho * prm.speed**3 * sc["t_chine"]))}
 

@@ -95,6 +95,28 @@ def test_non_convex_inside_test_keeps_the_notch_outside():
     np.testing.assert_allclose(dist[[0, 3, 4]], [-0.04, -0.0005, 0.02])
 
 
+def test_a_non_convex_body_keeps_the_water_in_its_notch():
+    """place_bodies with a submerged L: the water in the notch (above the lower arm, right of the upright) stays,
+    the water inside the body and within 0.75 l0 of it is removed."""
+    from jcmps.particles import FLUID
+    from jcmps.scenes import geometry
+    from jcmps.scenes.slamming import FLUID_CLEARANCE, place_bodies
+
+    l0 = 0.01
+    walls = geometry.tank(0.5, 0.4, l0)
+    water = geometry.fluid_block(0.0, 0.0, 0.5, 0.3, l0)
+    pos, kind = geometry.assemble([walls, water])
+    shape = [(x + 0.1, y + 0.1) for x, y in L_SHAPE]
+    out = place_bodies(pos, kind, np.zeros(len(kind), np.int32), np.zeros_like(pos), l0,
+                       [(shape, bodies.BodyMotion("l", 1.0))])
+    fpos = out[0][:, out[1] == FLUID]
+    dist = bodies.boundary_distance(fpos, bodies.polygon_ccw(shape))
+    assert np.all(dist <= -FLUID_CLEARANCE * l0)  # no water inside or too close
+    notch = (fpos[0] > 0.16 + l0) & (fpos[0] < 0.3) & (fpos[1] > 0.15 + l0) & (fpos[1] < 0.22)
+    before = (water[0][0] > 0.16 + l0) & (water[0][0] < 0.3) & (water[0][1] > 0.15 + l0) & (water[0][1] < 0.22)
+    assert notch.sum() == before.sum() > 0  # the notch is water, as far as the clearance allows
+
+
 @pytest.mark.parametrize("vertices, why", [
     ([(0, 0), (1, 1), (1, 0), (0, 1)], "edges 0 and 2 cross"),  # a bow tie
     ([(0, 0), (2, 0), (2, 1), (1, -0.5), (0, 1)], "cross"),  # an edge through the bottom
