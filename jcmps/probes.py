@@ -2,6 +2,10 @@
 
 A pressure sensor at point c with radius R reports the weighted mean of the pressure of fluid and wall particles
 within R, weights (1 − |r − c|/R); it reports 0 where no such particle is within R (no water, no load).
+A face tap (``tap=True``, on a body) is a transducer of diameter 2R on the body's surface: it reports the force on
+its face over its length, Σ_i p_i |n_i ΔS_i| / Σ_i |n_i ΔS_i| over the body's wall particles within R of c (a dry
+particle carries p = 0). Its footprint is a physical size, independent of l0, so it converges to the continuum
+average over the tap as l0 → 0, while a one-particle load of fixed pressure contributes ∝ l0 / 2R and vanishes.
 The surge front is the largest x of any active liquid particle (the leading edge of a dam-break surge).
 A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box, their
 area Σ l0² / (1 + s(n_i/n0 − 1)) (the trapped volume per unit span in 2D) and their number (so that N l0² / area − 1
@@ -18,17 +22,20 @@ import jax.numpy as jnp
 @dataclass(frozen=True)
 class Probe:
     """A pressure sensor: ``name``, centre (``x``, ``y``) [m], averaging ``radius`` [m]; with ``body`` ≥ 0 it is
-    mounted on that rigid body and moves with it ((x, y) is its position at the start)."""
+    mounted on that rigid body and moves with it ((x, y) is its position at the start); ``tap``: a face tap on
+    that body (the module docstring)."""
 
     name: str
     x: float
     y: float
     radius: float
     body: int = -1
+    tap: bool = False
 
 
-def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure, body_pos=None):
-    """(n_probes,) weighted mean pressure around each probe (``body_pos``: (n_bodies, 2) body displacements)."""
+def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure, body_pos=None, body=None, wall_length=None):
+    """(n_probes,) weighted mean pressure around each probe (``body_pos``: (n_bodies, 2) body displacements;
+    for taps, ``body``: (N,) body index of each particle, ``wall_length``: (N,) |n ΔS| of wall particles, else 0)."""
     if not probes:
         return jnp.zeros((0,))
     out = []
@@ -37,7 +44,10 @@ def probe_pressures(probes: tuple[Probe, ...], pos, p, has_pressure, body_pos=No
         if pr.body >= 0:
             cx, cy = cx + body_pos[pr.body, 0], cy + body_pos[pr.body, 1]
         r = jnp.hypot(pos[0] - cx, pos[1] - cy)
-        w = jnp.where(has_pressure & (r < pr.radius), 1.0 - r / pr.radius, 0.0)
+        if pr.tap:
+            w = jnp.where((body == pr.body) & (r <= pr.radius), wall_length, 0.0)
+        else:
+            w = jnp.where(has_pressure & (r < pr.radius), 1.0 - r / pr.radius, 0.0)
         total = jnp.sum(w)
         out.append(jnp.where(total > 0, jnp.sum(w * p) / jnp.where(total > 0, total, 1.0), 0.0))
     return jnp.stack(out)

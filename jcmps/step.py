@@ -322,7 +322,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     mass = jnp.where(fluid_new, rho0 * model.l0**2, 0.0)
     rec = StepRecord(
         time=new.time,
-        probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE), body_pos),
+        probes=probe_pressures(model.probes, pos_new, p, member & (kind_new != INACTIVE), body_pos, state.body,
+                               jnp.where(kind == WALL, jnp.hypot(state.normal[0], state.normal[1]), 0.0)),
         regions=region_values(model.regions, pos_new, p, area, phase, fluid_new),
         phase_area=mp.phase_areas(area, phase, fluid_new, model.n_phases),
         phase_count=jnp.stack([jnp.sum(fluid_new & (phase == k)) for k in range(model.n_phases)]).astype(jnp.int32),

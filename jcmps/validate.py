@@ -25,11 +25,14 @@
   20° and 30°, l0 = 10, 7.5, 5 mm, up to 0.8 of the time the Wagner contact point needs to reach the chines: the
   force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last three quarters of the run; the through-origin fit
   F = k t is reported beside it) against von Kármán's π cot²β and Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
-  and C_pmax from the three wedge-face sensors (2 l0 radius): each sensor's peak of its pressure averaged over the
-  time the contact point takes to cross 2 l0, the mean over the sensors, against Zhao & Faltinsen (17.8 at 20°,
-  6.93 at 30°). The metric is the C_pmax error at the finest resolution, worst of the two angles. Beside it: the
-  raw sensor peaks and the median over the run's last three quarters of the largest wall-particle pressure on the
-  wedge at each step (``cp_face_peak_median``: the wetting-front particle's load, a measure of the spike).
+  and C_pmax from three face taps at 0.25, 0.5 and 0.75 b (``jcmps.probes``: 10 mm transducers, the force on the
+  wall particles within 5 mm of the tap centre over their length, the same footprint at every l0): each tap's peak
+  of its signal averaged over the time Wagner's contact point takes to cross the tap (10 mm / ċ), the mean over the
+  taps, against Zhao & Faltinsen (17.8 at 20°, 6.93 at 30°). The metric is the C_pmax error at the finest
+  resolution, worst of the two angles. Beside it: the raw tap peaks; the earlier sensors (fluid and wall particles
+  within 2 l0, averaged over 2 l0 / ċ: a footprint that shrinks with l0), their C_pmax and error; and the median
+  over the run's last three quarters of the largest wall-particle pressure on the wedge at each step
+  (``cp_face_peak_median``: the load of the wetting-front particle, the spike that a shrinking footprint follows).
 * ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
   air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
   exponent, the cushion pressure against the no-escape energy bound, and the plate's momentum balance.
@@ -433,6 +436,7 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
 
 WEDGE_RESOLUTIONS = (0.01, 0.0075, 0.005)
 WEDGE_ANGLES = (20.0, 30.0)
+WEDGE_TAP = 0.01  # [m] face-tap length: a 10 mm transducer, the coarsest l0, the same at every resolution
 
 
 def _fit_through_origin(t, f) -> float:
@@ -444,11 +448,11 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     """One constant-speed wedge entry: force slope and sensor C_pmax (see the module docstring)."""
     from .scenes.slamming import ZHAO_FALTINSEN_CPMAX, von_karman_force_coefficient, wagner_force_coefficient
 
-    probe = _sim("wedge_entry", [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed",
-                                 "run.progress=false"], overrides)
+    base = [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed", f"sensor_tap={WEDGE_TAP}",
+            "run.progress=false"]
+    probe = _sim("wedge_entry", base, overrides)
     t_end = 0.8 * probe.setup.scales["t_chine"]
-    sim = _sim("wedge_entry", [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed",
-                               f"run.t_end={t_end}", "run.output_interval=0", "run.progress=false"], overrides)
+    sim = _sim("wedge_entry", base + [f"run.t_end={t_end}", "run.output_interval=0"], overrides)
     res = sim.run()
     prm, sc = sim.config.params, sim.setup.scales
     body = res.body("wedge")
@@ -464,16 +468,24 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     q = sc["dynamic_pressure"]
     # the run ends on a whole chunk, a little past t_end: the peaks are taken up to t_end (before the chines)
     until = t <= t_end
-    cp = [float(np.max(moving_average(*res.probe(n), window)[until])) / q for n in res.probe_names]
-    cp_raw = [float(np.max(res.probe(n)[1][until])) / q for n in res.probe_names]
+    sensors = [n for n in res.probe_names if "tap_" not in n]
+    taps = [n for n in res.probe_names if "tap_" in n]
+    cp = [float(np.max(moving_average(*res.probe(n), window)[until])) / q for n in sensors]
+    cp_raw = [float(np.max(res.probe(n)[1][until])) / q for n in sensors]
+    tap_length = float(sim.config.params.sensor_tap)
+    cp_tap = [float(np.max(moving_average(*res.probe(n), tap_length / contact_speed)[until])) / q for n in taps]
+    cp_tap_raw = [float(np.max(res.probe(n)[1][until])) / q for n in taps]
     # the largest wall-particle pressure on the wedge at each step (it sits at the wetting front, see README)
     face_peak = float(np.median(body["peak_pressure"][late & until])) / q
     ref = ZHAO_FALTINSEN_CPMAX[deadrise]
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
-            "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp)), "cp_sensors": cp,
-            "cp_sensors_raw": cp_raw, "cp_face_peak_median": face_peak, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp)) / ref - 1),
+            "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp_tap)),
+            "cp_taps": cp_tap, "cp_taps_raw": cp_tap_raw, "tap_length": tap_length,
+            "cp_max_2l0_sensors": float(np.mean(cp)), "cp_sensors": cp, "cp_sensors_raw": cp_raw,
+            "cp_face_peak_median": face_peak, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp_tap)) / ref - 1),
+            "cp_rel_error_2l0_sensors": abs(float(np.mean(cp)) / ref - 1),
             "curve": (t[until] / sc["t_chine"],
                       moving_average(t, force, window)[until] / (k_w * prm.rho * prm.speed**3 * sc["t_chine"]))}
 

@@ -117,6 +117,25 @@ def test_a_non_convex_body_keeps_the_water_in_its_notch():
     assert notch.sum() == before.sum() > 0  # the notch is water, as far as the clearance allows
 
 
+def test_a_face_tap_reports_the_force_on_its_length():
+    """A tap reads Σ p |n ΔS| / Σ |n ΔS| over its body's wall particles within its radius: for a pressure linear
+    along a straight face that is the pressure at the tap centre (a symmetric tap); fluid particles do not count."""
+    from jcmps.probes import Probe, probe_pressures
+
+    l0 = 0.005
+    pos, kind, normal = bodies.body_particles(bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04), l0)
+    fluid = np.array([[0.1, 0.1], [-0.001, -0.002]])  # two fluid particles just below the face at x = 0.1
+    pos = np.concatenate([pos, fluid], axis=1)
+    kind = np.concatenate([kind, [0, 0]])
+    body = np.r_[np.zeros(len(kind) - 2, int), -1, -1]
+    length = np.r_[np.where(kind[:-2] == WALL, np.hypot(*normal), 0.0), 0.0, 0.0]
+    p = 1000.0 + 5.0e4 * pos[0] + np.where(body < 0, 1e6, 0.0)
+    tap = Probe("t", 0.1, 0.0, 0.0125, 0, tap=True)
+    out = probe_pressures((tap,), jnp.asarray(pos), jnp.asarray(p), jnp.asarray(kind == WALL), jnp.zeros((1, 2)),
+                          jnp.asarray(body), jnp.asarray(length))
+    assert float(out[0]) == pytest.approx(1000.0 + 5.0e4 * 0.1, rel=1e-12)
+
+
 @pytest.mark.parametrize("vertices, why", [
     ([(0, 0), (1, 1), (1, 0), (0, 1)], "edges 0 and 2 cross"),  # a bow tie
     ([(0, 0), (2, 0), (2, 1), (1, -0.5), (0, 1)], "cross"),  # an edge through the bottom
@@ -244,9 +263,12 @@ def test_a_floating_body_carries_its_weight_archimedes(monkeypatch):
 
 def test_wedge_entry_force_grows_like_the_similarity_solution():
     """Constant-speed entry (l0 = 1 cm, 20°): the force rate dF/dt/(ρV³) lies within [½ von Kármán, 1.5 Wagner]
-    and the sensors see C_p within 30 % of Zhao & Faltinsen's C_pmax (the validation case reports the finer runs)."""
+    and the 2 l0 sensors see C_p within 30 % of Zhao & Faltinsen's C_pmax (the validation case reports the finer
+    runs; its 10 mm face taps hold one or two wall particles at this l0, so they are not checked here, only that
+    they read a positive load)."""
     from jcmps.validate import wedge_run
 
     r = wedge_run(20.0, 0.01)
     assert 0.5 * r["von_karman"] <= r["force_slope"] <= 1.5 * r["wagner"]
-    assert r["cp_max"] == pytest.approx(r["cp_ref"], rel=0.3)
+    assert r["cp_max_2l0_sensors"] == pytest.approx(r["cp_ref"], rel=0.3)
+    assert len(r["cp_taps"]) == 3 and r["cp_max"] > 0

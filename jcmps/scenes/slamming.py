@@ -70,11 +70,15 @@ def _motion(name: str, mode: str, mass: float, vy: float) -> BodyMotion:
     return BodyMotion(name, mass, mode, (0.0,), (0.0,), (vy,))
 
 
-def _surface_sensors(vertices, fractions, l0: float, body: int, prefix: str) -> tuple[Probe, ...]:
-    """Sensors on the first edge of a polygon going right from vertex 0 (the bottom face), at given fractions."""
+def _surface_sensors(vertices, fractions, l0: float, body: int, prefix: str, tap: float = 0.0) -> tuple[Probe, ...]:
+    """Sensors on the first edge of a polygon going right from vertex 0 (the bottom face), at given fractions
+    (radius 2 l0, fluid and wall particles); with ``tap`` > 0 also face taps of that length (``<prefix>tap_<k>``)."""
     (x0, y0), (x1, y1) = vertices[0], vertices[1]
-    return tuple(Probe(f"{prefix}{k}", x0 + f * (x1 - x0), y0 + f * (y1 - y0), 2 * l0, body)
-                 for k, f in enumerate(fractions))
+    at = [(x0 + f * (x1 - x0), y0 + f * (y1 - y0)) for f in fractions]
+    out = tuple(Probe(f"{prefix}{k}", x, y, 2 * l0, body) for k, (x, y) in enumerate(at))
+    if tap > 0:
+        out += tuple(Probe(f"{prefix}tap_{k}", x, y, 0.5 * tap, body, tap=True) for k, (x, y) in enumerate(at))
+    return out
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,7 @@ class WedgeParams:
     nu: float = param(1.0e-6, "water kinematic viscosity [m^2/s]")
     cs: float = param(float("inf"), "water sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     sensors: tuple[float, ...] = param((0.25, 0.5, 0.75), "sensors on the right bottom face at these fractions of b")
+    sensor_tap: float = param(0.0, "also face taps of this length [m] at the sensors (0: none), see jcmps.probes")
 
 
 def wagner_force_coefficient(beta_deg: float) -> float:
@@ -127,7 +132,9 @@ def build_wedge(p: WedgeParams) -> SceneSetup:
     vertices = bodies.wedge_vertices(*apex, p.half_width, p.deadrise, p.chine_height)
     motion = _motion("wedge", p.motion, p.mass, -p.speed)
     pos, kind, phase, vel, body, normal = place_bodies(pos, kind, phase, vel, p.l0, [(vertices, motion)])
-    probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "wedge_")
+    if p.sensor_tap < 0:
+        raise ConfigError(f"params.sensor_tap must be >= 0, got {p.sensor_tap!r}")
+    probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "wedge_", p.sensor_tap)
     lower, upper = geometry.domain(p.tank_width, geometry.snap(wall_height, p.l0), p.l0, headroom=p.half_width)
     contact_speed = 0.5 * math.pi * p.speed / math.tan(math.radians(p.deadrise))
     return SceneSetup(
