@@ -17,6 +17,8 @@ from jcmps.step import body_forces
 from jcmps.validate import cushion_bound
 
 WEDGE = bodies.wedge_vertices(0.0, 0.0, 0.15, 20.0, 0.04)
+L_SHAPE = [(0.0, 0.0), (0.2, 0.0), (0.2, 0.05), (0.06, 0.05), (0.06, 0.12), (0.0, 0.12)]  # one reflex vertex
+TWIN_KEEL = [(0.0, 0.02), (0.03, 0.0), (0.06, 0.02), (0.09, 0.0), (0.12, 0.02), (0.12, 0.06), (0.0, 0.06)]
 
 
 def _perimeter(v):
@@ -29,7 +31,8 @@ def _area(v):
     return 0.5 * abs(float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])))
 
 
-@pytest.mark.parametrize("vertices", [WEDGE, bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04)])
+@pytest.mark.parametrize("vertices", [WEDGE, bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04), L_SHAPE,
+                                      TWIN_KEEL[::-1]])
 def test_body_layers_lie_on_the_polygon_and_its_inward_offsets(vertices):
     l0 = 0.005
     pos, kind, normal = bodies.body_particles(vertices, l0)
@@ -62,6 +65,88 @@ def test_force_of_a_linear_pressure_is_archimedes_exactly():
     np.testing.assert_allclose(np.asarray(uniform), 0.0, atol=1e-9)
     hydro = body_forces(rho * g * (depth - state.pos[1]), state, 1)
     np.testing.assert_allclose(np.asarray(hydro)[0], [0.0, rho * g * _area(WEDGE)], rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("vertices", [L_SHAPE, TWIN_KEEL])
+def test_non_convex_force_of_a_linear_pressure_is_exact(vertices):
+    """Non-convex bodies: −Σ p n ΔS is exact for any linear p (uniform: no force; p = a + b x + c y: the
+    divergence theorem gives F = −(b, c) × area), and the dummies keep l0 clear of the surface and of each other."""
+    l0 = 0.005
+    pos, kind, normal = bodies.body_particles(vertices, l0)
+    state = make_state(pos, kind, body=np.zeros(len(kind), np.int32), normal=normal, body_vel=np.zeros((1, 2)))
+    x, y = state.pos
+    np.testing.assert_allclose(np.asarray(body_forces(jnp.full(len(kind), 1234.0), state, 1)), 0.0, atol=1e-9)
+    force = body_forces(5000.0 + 3000.0 * x - 9810.0 * y, state, 1)
+    np.testing.assert_allclose(np.asarray(force)[0], [-3000.0 * _area(vertices), 9810.0 * _area(vertices)],
+                               rtol=1e-12, atol=1e-9)
+    dist = bodies.boundary_distance(pos, bodies.polygon_ccw(vertices))
+    assert np.all(dist[kind == DUMMY] >= 0.5 * l0)
+    gaps = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=0) + np.eye(len(kind))
+    assert gaps.min() > 0.85 * l0  # no dummy piles onto another where the offset turns a reflex corner
+
+
+def test_non_convex_inside_test_keeps_the_notch_outside():
+    """The fluid in the L's notch (x > 0.06, y > 0.05) is outside the body; points near the reflex corner are
+    inside the grown polygon only within the margin, measured to the nearest edge."""
+    pts = np.array([[0.1, 0.1], [0.0605, 0.08], [0.1, 0.0505], [0.0605, 0.0505], [0.03, 0.1], [0.07, 0.06]]).T
+    np.testing.assert_array_equal(bodies.inside_polygon(pts, L_SHAPE, 0.0), [False, False, False, False, True, False])
+    np.testing.assert_array_equal(bodies.inside_polygon(pts, L_SHAPE, 0.001), [False, True, True, True, True, False])
+    dist = bodies.boundary_distance(pts, bodies.polygon_ccw(L_SHAPE))
+    np.testing.assert_allclose(dist[[0, 3, 4]], [-0.04, -0.0005, 0.02])
+
+
+def test_a_non_convex_body_keeps_the_water_in_its_notch():
+    """place_bodies with a submerged L: the water in the notch (above the lower arm, right of the upright) stays,
+    the water inside the body and within 0.75 l0 of it is removed."""
+    from jcmps.particles import FLUID
+    from jcmps.scenes import geometry
+    from jcmps.scenes.slamming import FLUID_CLEARANCE, place_bodies
+
+    l0 = 0.01
+    walls = geometry.tank(0.5, 0.4, l0)
+    water = geometry.fluid_block(0.0, 0.0, 0.5, 0.3, l0)
+    pos, kind = geometry.assemble([walls, water])
+    shape = [(x + 0.1, y + 0.1) for x, y in L_SHAPE]
+    out = place_bodies(pos, kind, np.zeros(len(kind), np.int32), np.zeros_like(pos), l0,
+                       [(shape, bodies.BodyMotion("l", 1.0))])
+    fpos = out[0][:, out[1] == FLUID]
+    dist = bodies.boundary_distance(fpos, bodies.polygon_ccw(shape))
+    assert np.all(dist <= -FLUID_CLEARANCE * l0)  # no water inside or too close
+    notch = (fpos[0] > 0.16 + l0) & (fpos[0] < 0.3) & (fpos[1] > 0.15 + l0) & (fpos[1] < 0.22)
+    before = (water[0][0] > 0.16 + l0) & (water[0][0] < 0.3) & (water[0][1] > 0.15 + l0) & (water[0][1] < 0.22)
+    assert notch.sum() == before.sum() > 0  # the notch is water, as far as the clearance allows
+
+
+def test_a_face_tap_reports_the_force_on_its_length():
+    """A tap reads Σ p |n ΔS| / Σ |n ΔS| over its body's wall particles within its radius: for a pressure linear
+    along a straight face that is the pressure at the tap centre (a symmetric tap); fluid particles do not count."""
+    from jcmps.probes import Probe, probe_pressures
+
+    l0 = 0.005
+    pos, kind, normal = bodies.body_particles(bodies.rectangle_vertices(0.0, 0.0, 0.2, 0.04), l0)
+    fluid = np.array([[0.1, 0.1], [-0.001, -0.002]])  # two fluid particles just below the face at x = 0.1
+    pos = np.concatenate([pos, fluid], axis=1)
+    kind = np.concatenate([kind, [0, 0]])
+    body = np.r_[np.zeros(len(kind) - 2, int), -1, -1]
+    length = np.r_[np.where(kind[:-2] == WALL, np.hypot(*normal), 0.0), 0.0, 0.0]
+    p = 1000.0 + 5.0e4 * pos[0] + np.where(body < 0, 1e6, 0.0)
+    tap = Probe("t", 0.1, 0.0, 0.0125, 0, tap=True)
+    out = probe_pressures((tap,), jnp.asarray(pos), jnp.asarray(p), jnp.asarray(kind == WALL), jnp.zeros((1, 2)),
+                          jnp.asarray(body), jnp.asarray(length))
+    assert float(out[0]) == pytest.approx(1000.0 + 5.0e4 * 0.1, rel=1e-12)
+
+
+@pytest.mark.parametrize("vertices, why", [
+    ([(0, 0), (1, 1), (1, 0), (0, 1)], "edges 0 and 2 cross"),  # a bow tie
+    ([(0, 0), (2, 0), (2, 1), (1, -0.5), (0, 1)], "cross"),  # an edge through the bottom
+    ([(0, 0), (2, 0), (2, 1), (1, 0), (0, 1)], "cross"),  # a vertex touching another edge
+    ([(0, 0), (1, 0), (1, 1), (1, 0.5), (1, 2), (0, 2)], "fold back"),
+    ([(0, 0), (1, 0), (1, 0), (0, 1)], "repeated vertex"),
+    ([(0, 0), (1, 1), (2, 2)], "fold back"),
+])
+def test_self_intersecting_polygons_are_refused(vertices, why):
+    with pytest.raises(ConfigError, match=why):
+        bodies.body_particles(vertices, 0.01)
 
 
 def test_body_input_errors():
@@ -178,9 +263,12 @@ def test_a_floating_body_carries_its_weight_archimedes(monkeypatch):
 
 def test_wedge_entry_force_grows_like_the_similarity_solution():
     """Constant-speed entry (l0 = 1 cm, 20°): the force rate dF/dt/(ρV³) lies within [½ von Kármán, 1.5 Wagner]
-    and the sensors see C_p within 30 % of Zhao & Faltinsen's C_pmax (the validation case reports the finer runs)."""
+    and the 2 l0 sensors see C_p within 30 % of Zhao & Faltinsen's C_pmax (the validation case reports the finer
+    runs; its 10 mm face taps hold one or two wall particles at this l0, so they are not checked here, only that
+    they read a positive load)."""
     from jcmps.validate import wedge_run
 
     r = wedge_run(20.0, 0.01)
     assert 0.5 * r["von_karman"] <= r["force_slope"] <= 1.5 * r["wagner"]
-    assert r["cp_max"] == pytest.approx(r["cp_ref"], rel=0.3)
+    assert r["cp_max_2l0_sensors"] == pytest.approx(r["cp_ref"], rel=0.3)
+    assert len(r["cp_taps"]) == 3 and r["cp_max"] > 0
