@@ -76,6 +76,15 @@ def _numeric_params():
 NUMERIC = _numeric_params()
 
 
+def _not_a_number(text: str) -> bool:
+    """A numeric text ("1", " 0", "1e3") is a number by design (``--set l0=0.01`` passes text), not a type defect."""
+    try:
+        float(text)
+    except ValueError:
+        return True
+    return False
+
+
 @st.composite
 def defects(draw):
     """A scene document with exactly one defect, and a text the error message must contain."""
@@ -83,7 +92,8 @@ def defects(draw):
     scene, key = draw(st.sampled_from(NUMERIC))
     doc: dict = {"scene": scene, "run": {"t_end": 1e-3}}
     if kind == "type":
-        doc["params"] = {key: draw(st.one_of(st.text(max_size=5), st.lists(st.floats(0, 1), max_size=2),
+        doc["params"] = {key: draw(st.one_of(st.text(max_size=5).filter(_not_a_number),
+                                             st.lists(st.floats(0, 1), max_size=2),
                                              st.dictionaries(st.text(max_size=2), st.integers(), max_size=1)))}
         return doc, f"params.{key}"
     if kind == "nonfinite":
