@@ -543,9 +543,9 @@ def _plate(air: bool, speed: float, overrides):
     peak = float(np.max(res.records.probes)) if len(res.records.time) else float("nan")
     body = res.body("plate")
     prm = sim.config.params
-    dt = sim.dt
+    dt = sim.dt * np.asarray(res.records.dt_ratio)  # each step's own Δt (they differ with scheme.adaptive_dt)
     # momentum balance of the plate: M ΔV against Σ (M g + F) Δt
-    impulse = float(np.sum(prm.mass * -prm.gravity + body["fy"]) * dt)
+    impulse = float(np.sum((prm.mass * -prm.gravity + body["fy"]) * dt))
     change = prm.mass * (float(body["v"][-1]) + prm.speed) if len(body["v"]) else 0.0
     balance = abs(change - impulse) / max(abs(impulse), 1e-30)
     return sim, res, stop, peak, balance
