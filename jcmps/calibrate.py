@@ -53,6 +53,7 @@ class Measurement:
     value: np.ndarray
     sigma: np.ndarray | None = None
     name: str = "measurement"
+    filter_width: float = 0.0  # > 0: the values are Gaussian low-passed with this σ_t [s] (``lowpass``)
 
     def __post_init__(self):
         t, v = np.asarray(self.time, float), np.asarray(self.value, float)
@@ -76,7 +77,7 @@ class Measurement:
         if m.sum() < 2:
             raise ConfigError(f"{self.name}: fewer than 2 samples in the window [{t0}, {t1}] s")
         sig = None if self.sigma is None else np.asarray(self.sigma)[m]
-        return Measurement(t[m], np.asarray(self.value)[m], sig, self.name)
+        return Measurement(t[m], np.asarray(self.value)[m], sig, self.name, self.filter_width)
 
     def binned(self, n_bins: int) -> Measurement:
         """Averages over ``n_bins`` equal time bins (σ of a bin: the mean σ, an uncertainty band is not noise)."""
@@ -92,7 +93,24 @@ class Measurement:
             return (np.bincount(k, weights=a, minlength=n_bins)[ok] / cnt[ok])
 
         sig = None if self.sigma is None else mean(np.asarray(self.sigma))
-        return Measurement(mean(t), mean(v), sig, self.name)
+        return Measurement(mean(t), mean(v), sig, self.name, self.filter_width)
+
+    def lowpass(self, width: float) -> Measurement:
+        """The history Gaussian low-passed with standard deviation ``width`` [s] (``gaussian_lowpass``, σ_k
+        likewise: the kernel-weighted mean of σ, as a band is not noise), at the same times.
+
+        Low-pass the whole record *before* ``window``/``binned``, so that the filter sees both sides of the window's
+        edges. ``history_loss`` then low-passes the simulated history with the same kernel, so that both sides of
+        the comparison are the same functional of their signals.
+        """
+        if not (width > 0):
+            raise ConfigError(f"a low-pass width must be positive, got {width}")
+        if self.filter_width:
+            raise ConfigError(f"{self.name} is already low-passed (width {self.filter_width:g} s)")
+        t = np.asarray(self.time)
+        v = np.asarray(gaussian_lowpass(t, np.asarray(self.value), t, width, np))
+        sig = None if self.sigma is None else np.asarray(gaussian_lowpass(t, np.asarray(self.sigma), t, width, np))
+        return Measurement(t, v, sig, self.name, float(width))
 
     @classmethod
     def from_file(cls, path: str | Path) -> Measurement:
@@ -148,15 +166,38 @@ def moving_average(p, k: int):
     return jnp.convolve(p, ker, mode="same") / jnp.convolve(jnp.ones_like(p), ker, mode="same")
 
 
+def gaussian_lowpass(t, p, tq, width, xp=jnp):
+    """Gaussian low-pass of a sampled history p(t_i), evaluated at the times tq (any, not necessarily samples):
+
+        p̄(tq) = Σ_i w_i G(tq − t_i) p_i / Σ_i w_i G(tq − t_i),   G(s) = exp(−s²/(2 width²)),
+
+    with w_i the trapezoid weights of the samples (uniform steps: all equal). It is the convolution with a unit-area
+    Gaussian of standard deviation ``width`` by the trapezoid rule, normalised by the kernel mass inside the record
+    (so a constant is kept exactly, also near the ends, where the kernel is one-sided). p̄ is a smooth (C^∞) function
+    of tq: a shift of the simulated history by τ then changes the loss smoothly, unlike linear interpolation of a
+    spiky signal. ``xp``: ``jax.numpy`` (differentiable) or ``numpy``.
+    """
+    t = xp.asarray(t)
+    dt = xp.diff(t)
+    w = xp.concatenate([dt[:1], dt[:-1] + dt[1:], dt[-1:]]) / 2
+    z = (xp.asarray(tq)[:, None] - t[None, :]) / width
+    g = w[None, :] * xp.exp(-0.5 * z * z)
+    return (g @ xp.asarray(p)) / g.sum(axis=1)
+
+
 def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0, smooth: int = 1):
     """L = mean_k [(p̄_sim(t_k − τ) − p_k)/s_k]² over the measured t_k inside the simulated span (see module doc);
-    p̄_sim is the simulated history averaged over ``smooth`` steps (1: raw)."""
-    p_sim = moving_average(p_sim, smooth)
+    p̄_sim is the simulated history averaged over ``smooth`` steps (1: raw) and resampled linearly, or, if the
+    measurement was low-passed (``Measurement.lowpass``), the simulated history low-passed with the same Gaussian
+    (``gaussian_lowpass``) evaluated at t_k − τ (``smooth`` is then ignored)."""
     t_m = jnp.asarray(meas.time)
     p_m = jnp.asarray(meas.value)
     tq = t_m - shift
     inside = (tq >= t_sim[0]) & (tq <= t_sim[-1])
-    ps = jnp.interp(tq, t_sim, p_sim)
+    if meas.filter_width:
+        ps = gaussian_lowpass(t_sim, p_sim, tq, meas.filter_width)
+    else:
+        ps = jnp.interp(tq, t_sim, moving_average(p_sim, smooth))
     if meas.sigma is not None:
         s = jnp.asarray(meas.sigma)
     else:
@@ -330,6 +371,8 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         callback: called with (step, values, loss) after each evaluation.
         smooth: compare a centred moving average of the simulated history over this many steps (odd; 1: raw), e.g.
             the averaging time of the measurement, so single-step pressure spikes do not dominate the loss.
+            Ignored when the measurement is low-passed (``Measurement.lowpass``): the simulated history is then
+            low-passed with the same Gaussian, a smooth function of the time shift.
     """
     names = [p.name for p in free]
     by_name = {p.name: p for p in free}
@@ -363,7 +406,11 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
     def loss(out: Outputs, extra):
         shift = extra[TIME_SHIFT] if shift_free else fixed_shift
         h = history(out)
-        return history_loss(out.time, h, measurement, shift, smooth), (out.time, moving_average(h, smooth))
+        if measurement.filter_width:
+            shown = gaussian_lowpass(out.time, h, out.time, measurement.filter_width)
+        else:
+            shown = moving_average(h, smooth)
+        return history_loss(out.time, h, measurement, shift, smooth), (out.time, shown)
 
     def evaluate(theta: dict[str, float]):
         phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
@@ -411,8 +458,9 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         shift_final=hist_v[TIME_SHIFT][-1] if shift_free else fixed_shift,
         wall_s=time.perf_counter() - t0,
         meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint,
-              "smooth_steps": smooth},
+              "smooth_steps": smooth, "lowpass_s": measurement.filter_width},
     )
 
 
-__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "history_loss", "moving_average"]
+__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "gaussian_lowpass", "history_loss",
+           "moving_average"]

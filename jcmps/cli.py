@@ -66,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--time-shift", default="0", metavar="TAU|fit[:LO:HI]",
                    help="shift the simulation by TAU s, or fit the shift within [LO, HI] s (default ±0.05)")
     f.add_argument("--smooth", type=int, default=1, help="moving average of the simulated history over this many steps")
+    f.add_argument("--lowpass", type=float, default=0.0, metavar="S",
+                   help="compare Gaussian low-passed histories (std S seconds, both measurement and simulation; "
+                        "replaces --smooth)")
     f.add_argument("--checkpoint", type=int, default=-1, help="checkpoint chunk length (0 none, -1 sqrt(steps))")
     f.add_argument("--out", default="fit.h5", help="HDF5 history of parameters and loss (default fit.h5)")
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
@@ -173,6 +176,10 @@ def _cmd_fit(args) -> int:
         except ValueError:
             raise ConfigError(f"--time-shift expects a number of seconds or fit[:LO:HI], got {ts!r}") from None
     meas = _measurement(args.data)
+    if args.lowpass < 0:
+        raise ConfigError(f"--lowpass must be a non-negative width in seconds, got {args.lowpass}")
+    if args.lowpass > 0:
+        meas = meas.lowpass(args.lowpass)  # the whole record, before the window cuts it
     if args.window:
         try:
             t0, t1 = (float(x) for x in args.window.split(":"))

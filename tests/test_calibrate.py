@@ -108,3 +108,60 @@ def test_value_and_grad_with_an_extra_survives_a_capacity_regrowth():
     assert tight.model.grid.max_neighbors > 4  # it did grow
     assert set(g) == {"cs_gas", TIME_SHIFT} and np.isfinite(g["cs_gas"])
     assert val > 0 and g[TIME_SHIFT] == pytest.approx(val / 1.1, rel=1e-12)  # d/dτ of L0 (1 + τ) = L0
+
+
+def test_gaussian_lowpass_of_a_gaussian_pulse_is_the_analytic_convolution():
+    """G_a * G_s: a pulse A exp(−t²/2a²) low-passed with width s is A a/√(a²+s²) exp(−t²/2(a²+s²)); a constant
+    stays exactly constant, also at the record's ends (the kernel is renormalised there)."""
+    from jcmps.calibrate import gaussian_lowpass
+
+    t = np.linspace(-1.0, 1.0, 4001)
+    a, s = 0.03, 0.02
+    tq = np.linspace(-0.2, 0.2, 41) + 1e-4
+    got = np.asarray(gaussian_lowpass(jnp.asarray(t), jnp.exp(-0.5 * (jnp.asarray(t) / a) ** 2), jnp.asarray(tq), s))
+    c2 = a * a + s * s
+    np.testing.assert_allclose(got, a / np.sqrt(c2) * np.exp(-0.5 * tq**2 / c2), rtol=0, atol=1e-10)
+    ends = np.array([-1.0, -0.99, 0.99, 1.0])
+    np.testing.assert_allclose(gaussian_lowpass(t, np.full_like(t, 3.5), ends, 0.1, np), 3.5, rtol=1e-14)
+
+
+def test_lowpass_loss_value_and_smooth_shift_derivative():
+    """Measurement and simulation low-passed alike: the right shift gives a loss at the discretisation level, the
+    loss of a pulse shifted by τ is the analytic one, and d/dτ agrees with central differences to 1e-6 (the
+    low-passed loss is C^∞ in τ; the linearly interpolated one is only piecewise smooth)."""
+    a, s, tau, sig = 0.01, 0.02, 0.015, 0.1
+    t_m = np.linspace(0.0, 1.0, 5001)
+    pulse = lambda t: np.exp(-0.5 * ((t - 0.5) / a) ** 2)  # noqa: E731
+    meas = Measurement(t_m, pulse(t_m), np.full_like(t_m, sig)).lowpass(s).window(0.3, 0.7)
+    assert meas.filter_width == s and np.max(meas.value) == pytest.approx(a / np.hypot(a, s), rel=1e-6)
+    t_sim = jnp.linspace(0.0, 1.0, 2001)
+    p_sim = jnp.asarray(pulse(np.asarray(t_sim) + tau))  # the simulation runs τ early
+    assert float(history_loss(t_sim, p_sim, meas, tau)) < 1e-12  # τ > 0 delays the simulation
+    # unshifted: both low-passed pulses are Gaussians of variance c² = a² + s², τ apart
+    c = np.hypot(a, s)
+    q = meas.time
+    expect = np.mean(((a / c) * (np.exp(-0.5 * ((q - 0.5 + tau) / c) ** 2) - np.exp(-0.5 * ((q - 0.5) / c) ** 2))
+                      / sig) ** 2)
+    assert float(history_loss(t_sim, p_sim, meas, 0.0)) == pytest.approx(expect, rel=1e-6)
+    f = lambda x: history_loss(t_sim, p_sim, meas, x)  # noqa: E731
+    g = float(jax.grad(f)(0.005))
+    fd = (float(f(0.005 + 1e-6)) - float(f(0.005 - 1e-6))) / 2e-6
+    assert g == pytest.approx(fd, rel=1e-6)
+    with pytest.raises(ConfigError, match="already low-passed"):
+        meas.lowpass(s)
+
+
+def test_lowpass_loss_gradient_through_a_rollout_matches_finite_differences():
+    """d/dCs_g of the low-passed loss (and d/dτ) through a 40-step piston rollout against central differences."""
+    from jcmps.differentiable import fd_check
+
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false", "solver.tol=1e-12"]))
+    ro = Rollout(sim, 40, ["cs_gas"])
+    truth = ro.forward({"cs_gas": 340.0})
+    t = np.asarray(truth.time)
+    meas = Measurement(t, np.asarray(truth.probes[:, 0]), name="twin").lowpass(4 * sim.dt).window(t[5], t[-5])
+    loss = lambda o: history_loss(o.time, o.probes[:, 0], meas, 0.3 * sim.dt)  # noqa: E731
+    r = fd_check(ro, loss, {"cs_gas": 300.0}, "cs_gas", rel_step=1e-4)
+    assert r["fd_consistency"] < 1e-4, r
+    assert r["rel_error"] < 1e-5, r
+    assert abs(r["grad"]) > 0
