@@ -349,11 +349,33 @@ class FitResult:
         return path
 
 
+def smoothed_gradient(f: Callable[[dict[str, float]], float], u: dict[str, float], s: float, samples: int,
+                      rng: np.random.Generator) -> dict[str, float]:
+    """Antithetic Monte Carlo estimate of ∇L_s(u), L_s(u) = E_ε[f(u + s ε)], ε ~ N(0, I):
+
+        ĝ = (1/E) Σ_e ε_e [f(u + s ε_e) − f(u − s ε_e)] / (2 s),
+
+    unbiased for ∇L_s (Stein's identity ∇L_s = E[ε f(u + s ε)]/s; the antithetic pair cancels the even part of f).
+    For a quadratic f, ∇L_s = ∇f and ĝ = (1/E) Σ ε_e ε_eᵀ ∇f. Costs 2E evaluations of f.
+    """
+    names = list(u)
+    g = dict.fromkeys(names, 0.0)
+    for _ in range(samples):
+        eps = rng.standard_normal(len(names))
+        up = {n: u[n] + s * e for n, e in zip(names, eps)}
+        um = {n: u[n] - s * e for n, e in zip(names, eps)}
+        d = (f(up) - f(um)) / (2 * s)
+        for n, e in zip(names, eps):
+            g[n] += e * d / samples
+    return g
+
+
 def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeParameter],
         start: dict[str, float] | None = None, steps: int = 50, optimizer: optax.GradientTransformation | None = None,
         learning_rate: float = 0.1, time_shift: float | FreeParameter = 0.0, progress: bool = True,
         rel_tol: float = 0.0, callback: Callable[[int, dict[str, float], float], None] | None = None,
-        smooth: int = 1) -> FitResult:
+        smooth: int = 1, gradient: str = "exact", smoothing: float = 0.1, samples: int = 2,
+        seed: int = 0) -> FitResult:
     """Fit the free parameters of ``rollout`` so that its probe ``probe`` matches ``measurement``.
 
     Args:
@@ -373,6 +395,14 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
             the averaging time of the measurement, so single-step pressure spikes do not dominate the loss.
             Ignored when the measurement is low-passed (``Measurement.lowpass``): the simulated history is then
             low-passed with the same Gaussian, a smooth function of the time shift.
+        gradient: ``"exact"`` (default): dL/du by reverse-mode autodiff of the rollout; ``"smoothed"``: the
+            gradient of the Gaussian-smoothed loss L_s(u) = E_ε[L(u + s ε)], ε ~ N(0, I) on the unconstrained u,
+            estimated from forward runs only with ``samples`` antithetic pairs (``smoothed_gradient``). For long
+            rollouts whose loss jumps at tiny parameter changes (chaotic splash, flipping surface flags) the exact
+            gradient is that of one branch and far larger than the trend; L_s keeps the trend on the scale s.
+        smoothing: s, the smoothing width on the unconstrained parameters (``"smoothed"`` only).
+        samples: antithetic pairs per step (each pair costs two forward runs; plus one at the centre).
+        seed: of the smoothing directions (a new set every step, reproducible).
     """
     names = [p.name for p in free]
     by_name = {p.name: p for p in free}
@@ -418,6 +448,23 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         (val, (t_sim, p_sim)), g = rollout.value_and_grad(loss, phys, has_aux=True, extra=extra)
         return val, np.asarray(t_sim), np.asarray(p_sim), g
 
+    if gradient not in ("exact", "smoothed"):
+        raise ConfigError(f"gradient must be 'exact' or 'smoothed', got {gradient!r}")
+    if gradient == "smoothed" and not (smoothing > 0 and samples >= 1):
+        raise ConfigError(f"a smoothed gradient needs smoothing > 0 and samples >= 1, got {smoothing}, {samples}")
+    loss_jit = jax.jit(loss)
+
+    def value_at(theta: dict[str, float]):
+        phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
+        extra = {TIME_SHIFT: jnp.asarray(theta[TIME_SHIFT])} if shift_free else {}
+        val, (t_sim, p_sim) = loss_jit(rollout.forward(phys), extra)
+        return float(val), np.asarray(t_sim), np.asarray(p_sim)
+
+    rng = np.random.default_rng(seed)
+
+    def to_theta(u_):
+        return {n: float(by_name[n].physical(u_[n])) for n in names}
+
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1)))
     u = {n: jnp.asarray(by_name[n].unconstrained(float(start[n]))) for n in names}
     state = opt.init(u)
@@ -428,8 +475,15 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
     t0 = time.perf_counter()
     p_first = None
     for it in range(steps + 1):
-        theta = {n: float(by_name[n].physical(u[n])) for n in names}
-        val, t_sim, p_sim, g = evaluate(theta)
+        theta = to_theta(u)
+        if gradient == "exact":
+            val, t_sim, p_sim, g = evaluate(theta)
+        else:
+            val, t_sim, p_sim = value_at(theta)
+            gu = smoothed_gradient(lambda uu: value_at(to_theta(uu))[0], {n: float(u[n]) for n in names},
+                                   smoothing, samples, rng)
+            du0 = dtheta_du(u)
+            g = {n: gu[n] / float(du0[n]) for n in names}  # recorded as dL_s/dθ
         if p_first is None:
             p_first = p_sim
         for n in names:
@@ -447,8 +501,11 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         if it > 0 and rel_tol > 0 and all(
                 abs(hist_v[n][-1] - hist_v[n][-2]) <= rel_tol * max(abs(hist_v[n][-2]), 1e-300) for n in names):
             break
-        du = dtheta_du(u)
-        grad_u = {n: jnp.asarray(g[n]) * du[n] for n in names}
+        if gradient == "exact":
+            du = dtheta_du(u)
+            grad_u = {n: jnp.asarray(g[n]) * du[n] for n in names}
+        else:
+            grad_u = {n: jnp.asarray(gu[n]) for n in names}
         updates, state = opt.update(grad_u, state, u)
         u = optax.apply_updates(u, updates)
     return FitResult(
@@ -458,9 +515,10 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         shift_final=hist_v[TIME_SHIFT][-1] if shift_free else fixed_shift,
         wall_s=time.perf_counter() - t0,
         meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint,
-              "smooth_steps": smooth, "lowpass_s": measurement.filter_width},
+              "smooth_steps": smooth, "lowpass_s": measurement.filter_width, "gradient": gradient,
+              **({"smoothing": smoothing, "samples": samples, "seed": seed} if gradient == "smoothed" else {})},
     )
 
 
 __all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "gaussian_lowpass", "history_loss",
-           "moving_average"]
+           "moving_average", "smoothed_gradient"]

@@ -69,6 +69,12 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--lowpass", type=float, default=0.0, metavar="S",
                    help="compare Gaussian low-passed histories (std S seconds, both measurement and simulation; "
                         "replaces --smooth)")
+    f.add_argument("--gradient", choices=("exact", "smoothed"), default="exact",
+                   help="exact: reverse-mode autodiff; smoothed: gradient of the loss Gaussian-smoothed over the "
+                        "unconstrained parameters, from antithetic forward runs (for chaotic long runs)")
+    f.add_argument("--smoothing", type=float, default=0.1, help="smoothing width on the unconstrained parameters")
+    f.add_argument("--samples", type=int, default=2, help="antithetic pairs per step (smoothed gradient)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the smoothing directions")
     f.add_argument("--checkpoint", type=int, default=-1, help="checkpoint chunk length (0 none, -1 sqrt(steps))")
     f.add_argument("--out", default="fit.h5", help="HDF5 history of parameters and loss (default fit.h5)")
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
@@ -193,7 +199,8 @@ def _cmd_fit(args) -> int:
           f"{sim.dt:.3g} s, probe {args.probe} vs {meas.name} ({len(meas.time)} samples), free: "
           + ", ".join(f"{p.name} in ({p.lower:g}, {p.upper:g})" for p in free), file=sys.stderr)
     res = fit(ro, args.probe, meas, free, start=start, steps=args.steps, learning_rate=args.lr, time_shift=shift,
-              progress=not args.no_progress, smooth=args.smooth)
+              progress=not args.no_progress, smooth=args.smooth, gradient=args.gradient, smoothing=args.smoothing,
+              samples=args.samples, seed=args.seed)
     out = Path(args.out)
     res.save(out)
     plot = Path(args.plot) if args.plot else out.with_suffix(".png")

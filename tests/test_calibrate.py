@@ -165,3 +165,41 @@ def test_lowpass_loss_gradient_through_a_rollout_matches_finite_differences():
     assert r["fd_consistency"] < 1e-4, r
     assert r["rel_error"] < 1e-5, r
     assert abs(r["grad"]) > 0
+
+
+def test_smoothed_gradient_is_the_antithetic_estimate_and_ignores_fine_roughness():
+    """ĝ = (1/E) Σ ε_e [f(u + sε_e) − f(u − sε_e)]/2s: for a quadratic exactly (1/E) Σ ε_e ε_eᵀ ∇f; a fine
+    oscillation (whose own derivative, 500, swamps the trend) changes it by O(amplitude/s) only."""
+    from jcmps.calibrate import smoothed_gradient
+
+    def quad(u):
+        return (u["a"] - 1.0) ** 2 + 3.0 * (u["b"] + 0.5) ** 2 + u["a"] * u["b"]
+
+    u = {"a": 0.2, "b": 0.1}
+    grad = np.array([2 * (0.2 - 1.0) + 0.1, 6 * (0.1 + 0.5) + 0.2])
+    g = smoothed_gradient(quad, u, 0.3, 5, np.random.default_rng(7))
+    eps = np.random.default_rng(7).standard_normal((5, 2))
+    np.testing.assert_allclose([g["a"], g["b"]], eps.T @ eps @ grad / 5, rtol=1e-12)
+
+    def rough(v):
+        return (v["x"] - 1.0) ** 2 + 0.05 * np.sin(v["x"] / 1e-4)
+
+    g = smoothed_gradient(rough, {"x": 0.0}, 0.3, 400, np.random.default_rng(1))["x"]
+    assert g == pytest.approx(-2.0, abs=0.5)  # the trend; the exact derivative at 0 is −2 + 500
+
+
+def test_synthetic_twin_with_the_smoothed_gradient():
+    """The same twin fitted from forward runs only (one antithetic pair per step, s = 0.05 on u): within 3 % of
+    340 m/s in 20 steps (measured: 336.3 m/s, loss 0.126 → 2.0e-4)."""
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false"]))
+    ro = Rollout(sim, 60, ["cs_gas"])
+    truth = ro.forward({"cs_gas": 340.0})
+    meas = Measurement(np.asarray(truth.time), np.asarray(truth.probes[:, 0]), name="twin")
+    res = fit(ro, "gas_mid", meas, [FreeParameter("cs_gas", 100.0, 1000.0)], start={"cs_gas": 1.3 * 340.0},
+              steps=20, learning_rate=0.1, progress=False, gradient="smoothed", smoothing=0.05, samples=1)
+    assert res.final["cs_gas"] == pytest.approx(340.0, rel=0.03), res.values["cs_gas"]
+    assert res.loss[-1] < 1e-2 * res.loss[0]
+    assert res.summary()["gradient"] == "smoothed"
+    with pytest.raises(ConfigError, match="smoothed gradient needs"):
+        fit(ro, "gas_mid", meas, [FreeParameter("cs_gas", 100.0, 1000.0)], steps=1, progress=False,
+            gradient="smoothed", samples=0)
