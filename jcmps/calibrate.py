@@ -108,9 +108,11 @@ class Measurement:
         if self.filter_width:
             raise ConfigError(f"{self.name} is already low-passed (width {self.filter_width:g} s)")
         t = np.asarray(self.time)
-        v = np.asarray(gaussian_lowpass(t, np.asarray(self.value), t, width, np))
-        sig = None if self.sigma is None else np.asarray(gaussian_lowpass(t, np.asarray(self.sigma), t, width, np))
-        return Measurement(t, v, sig, self.name, float(width))
+        cols = [np.asarray(self.value)] + ([] if self.sigma is None else [np.asarray(self.sigma)])
+        out = np.empty((len(cols), len(t)))
+        for a in range(0, len(t), 256):  # blocks of rows: the full kernel matrix of a long record is N² doubles
+            out[:, a:a + 256] = gaussian_lowpass(t, np.stack(cols, 1), t[a:a + 256], width, np).T
+        return Measurement(t, out[0], None if self.sigma is None else out[1], self.name, float(width))
 
     @classmethod
     def from_file(cls, path: str | Path) -> Measurement:
@@ -175,14 +177,16 @@ def gaussian_lowpass(t, p, tq, width, xp=jnp):
     Gaussian of standard deviation ``width`` by the trapezoid rule, normalised by the kernel mass inside the record
     (so a constant is kept exactly, also near the ends, where the kernel is one-sided). p̄ is a smooth (C^∞) function
     of tq: a shift of the simulated history by τ then changes the loss smoothly, unlike linear interpolation of a
-    spiky signal. ``xp``: ``jax.numpy`` (differentiable) or ``numpy``.
+    spiky signal. ``p`` may hold several histories as columns (shape (N, m)). ``xp``: ``jax.numpy``
+    (differentiable) or ``numpy``.
     """
     t = xp.asarray(t)
     dt = xp.diff(t)
     w = xp.concatenate([dt[:1], dt[:-1] + dt[1:], dt[-1:]]) / 2
     z = (xp.asarray(tq)[:, None] - t[None, :]) / width
     g = w[None, :] * xp.exp(-0.5 * z * z)
-    return (g @ xp.asarray(p)) / g.sum(axis=1)
+    num = g @ xp.asarray(p)
+    return num / (g.sum(axis=1) if num.ndim == 1 else g.sum(axis=1)[:, None])
 
 
 def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0, smooth: int = 1):
@@ -396,8 +400,10 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
             Ignored when the measurement is low-passed (``Measurement.lowpass``): the simulated history is then
             low-passed with the same Gaussian, a smooth function of the time shift.
         gradient: ``"exact"`` (default): dL/du by reverse-mode autodiff of the rollout; ``"smoothed"``: the
-            gradient of the Gaussian-smoothed loss L_s(u) = E_ε[L(u + s ε)], ε ~ N(0, I) on the unconstrained u,
-            estimated from forward runs only with ``samples`` antithetic pairs (``smoothed_gradient``). For long
+            gradient of the Gaussian-smoothed loss L_s(u) = E_ε[L(u + s ε)], ε ~ N(0, I) on the unconstrained u
+            of the rollout's parameters, estimated from forward runs only with ``samples`` antithetic pairs
+            (``smoothed_gradient``); a fitted time shift is not smoothed (it does not enter the dynamics, the loss
+            is C^∞ in it): its derivative is the mean of the exact ∂L/∂τ over those runs. For long
             rollouts whose loss jumps at tiny parameter changes (chaotic splash, flipping surface flags) the exact
             gradient is that of one branch and far larger than the trend; L_s keeps the trend on the scale s.
         smoothing: s, the smoothing width on the unconstrained parameters (``"smoothed"`` only).
@@ -452,13 +458,15 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         raise ConfigError(f"gradient must be 'exact' or 'smoothed', got {gradient!r}")
     if gradient == "smoothed" and not (smoothing > 0 and samples >= 1):
         raise ConfigError(f"a smoothed gradient needs smoothing > 0 and samples >= 1, got {smoothing}, {samples}")
-    loss_jit = jax.jit(loss)
+    # value and exact d/dτ of the loss of one forward run (τ acts on the comparison only, not on the dynamics)
+    loss_jit = jax.jit(jax.value_and_grad(lambda out, e: loss(out, e), argnums=1, has_aux=True))
+    dyn = [n for n in names if n != TIME_SHIFT]
 
     def value_at(theta: dict[str, float]):
         phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
         extra = {TIME_SHIFT: jnp.asarray(theta[TIME_SHIFT])} if shift_free else {}
-        val, (t_sim, p_sim) = loss_jit(rollout.forward(phys), extra)
-        return float(val), np.asarray(t_sim), np.asarray(p_sim)
+        (val, (t_sim, p_sim)), ge = loss_jit(rollout.forward(phys), extra)
+        return float(val), np.asarray(t_sim), np.asarray(p_sim), float(ge[TIME_SHIFT]) if shift_free else 0.0
 
     rng = np.random.default_rng(seed)
 
@@ -479,10 +487,18 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         if gradient == "exact":
             val, t_sim, p_sim, g = evaluate(theta)
         else:
-            val, t_sim, p_sim = value_at(theta)
-            gu = smoothed_gradient(lambda uu: value_at(to_theta(uu))[0], {n: float(u[n]) for n in names},
-                                   smoothing, samples, rng)
+            val, t_sim, p_sim, dtau = value_at(theta)
+            dtaus = [dtau]
+
+            def f_dyn(ud):
+                v, _, _, d = value_at(to_theta({**u, **ud}))
+                dtaus.append(d)
+                return v
+
+            gu = smoothed_gradient(f_dyn, {n: float(u[n]) for n in dyn}, smoothing, samples, rng) if dyn else {}
             du0 = dtheta_du(u)
+            if shift_free:  # d/dτ of the smoothed loss = mean of the exact ∂L/∂τ over the smoothing samples
+                gu[TIME_SHIFT] = float(np.mean(dtaus)) * float(du0[TIME_SHIFT])
             g = {n: gu[n] / float(du0[n]) for n in names}  # recorded as dL_s/dθ
         if p_first is None:
             p_first = p_sim

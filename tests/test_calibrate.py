@@ -90,6 +90,15 @@ def test_fit_command_writes_history_and_plot(tmp_path):
         assert f["fit/final"].shape == t.shape
     assert png.stat().st_size > 1000
     assert cli.main(args[:-1] + ["--free", "cs_gaz=1:2"]) == 2
+    assert cli.main(args[:-1] + ["--lowpass", "-0.001"]) == 2
+    # a low-passed, smoothed-gradient fit through the command line
+    assert cli.main(args + ["--lowpass", str(3 * sim.dt), "--gradient", "smoothed", "--samples", "1"]) == 0
+    with h5py.File(h5, "r") as f:
+        import json
+
+        summary = json.loads(f.attrs["summary"])
+        assert summary["gradient"] == "smoothed" and summary["lowpass_s"] == pytest.approx(3 * sim.dt)
+        assert np.all(np.isfinite(f["history/loss"][()]))
     assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(tmp_path / "none.csv"),
                      "--free", "cs_gas=100:1000"]) == 2
 
