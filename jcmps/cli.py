@@ -55,8 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--data", required=True,
                    help="measured history: a text file (t [s], p [Pa][, sigma [Pa]]) or lobovsky:SENSOR "
                         "(single run, unweighted) or lobovsky:sensor2:band (median, weighted by the percentile band)")
-    f.add_argument("--free", action="append", default=[], required=True, metavar="NAME=LO:HI[:log|lin]",
-                   help="a fitted parameter and its range (cs_gas, cs_liquid, ecs_min, ecs_max, nu_liquid, ...)")
+    f.add_argument("--free", action="append", default=[], metavar="NAME=LO:HI[:log|lin]",
+                   help="a fitted parameter and its range (cs_gas, cs_liquid, ecs_min, ecs_max, nu_liquid, ...); "
+                        "may be left out if the time shift is fitted")
     f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE", help="starting value")
     f.add_argument("--steps", type=int, default=50, help="optimiser steps (default 50)")
     f.add_argument("--lr", type=float, default=0.1, help="Adam step size on the unconstrained parameters")
@@ -158,6 +159,8 @@ def _cmd_fit(args) -> int:
         raise ConfigError(f"--t-end must be positive, got {t_end}")
     n_steps = max(1, math.ceil(t_end / sim.dt - 1e-9))
     free = [FreeParameter.parse(s) for s in args.free]
+    if not free and not args.time_shift.startswith("fit"):
+        raise ConfigError("nothing to fit: give --free NAME=LO:HI and/or --time-shift fit[:LO:HI]")
     if any(p.name == TIME_SHIFT for p in free):
         raise ConfigError("fit the time shift with --time-shift fit[:LO:HI], not --free")
     start = {}

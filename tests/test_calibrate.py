@@ -91,6 +91,7 @@ def test_fit_command_writes_history_and_plot(tmp_path):
     assert png.stat().st_size > 1000
     assert cli.main(args[:-1] + ["--free", "cs_gaz=1:2"]) == 2
     assert cli.main(args[:-1] + ["--lowpass", "-0.001"]) == 2
+    assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(data)]) == 2  # nothing to fit
     # a low-passed, smoothed-gradient fit through the command line
     assert cli.main(args + ["--lowpass", str(3 * sim.dt), "--gradient", "smoothed", "--samples", "1"]) == 0
     with h5py.File(h5, "r") as f:
