@@ -16,6 +16,11 @@ Parameters stay in their physical ranges by a reparameterisation: each free para
 positive quantities), with σ the logistic function; the optimiser (optax, Adam by default) works on the
 unconstrained u. The gradient dL/du = dL/dθ · dθ/du comes from ``Rollout.value_and_grad``.
 
+For long, splashing runs two variants keep the loss and its gradient meaningful: both histories Gaussian
+low-passed alike (``Measurement.lowpass``, ``gaussian_lowpass``; the loss is then C^∞ in τ), and the gradient of a
+Gaussian-smoothed loss estimated from antithetic forward runs instead of reverse-mode autodiff
+(``fit(gradient="smoothed")``, ``smoothed_gradient``), whose loss may jump at tiny parameter changes.
+
 ``fit`` prints progress, returns a ``FitResult`` (parameter, loss and gradient history, the initial and fitted
 histories) and can save it to HDF5 (``save``) and plot the fitted history against the measurement (``plot``).
 """
