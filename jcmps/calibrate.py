@@ -16,6 +16,11 @@ Parameters stay in their physical ranges by a reparameterisation: each free para
 positive quantities), with σ the logistic function; the optimiser (optax, Adam by default) works on the
 unconstrained u. The gradient dL/du = dL/dθ · dθ/du comes from ``Rollout.value_and_grad``.
 
+For long, splashing runs two variants keep the loss and its gradient meaningful: both histories Gaussian
+low-passed alike (``Measurement.lowpass``, ``gaussian_lowpass``; the loss is then C^∞ in τ), and the gradient of a
+Gaussian-smoothed loss estimated from antithetic forward runs instead of reverse-mode autodiff
+(``fit(gradient="smoothed")``, ``smoothed_gradient``), whose loss may jump at tiny parameter changes.
+
 ``fit`` prints progress, returns a ``FitResult`` (parameter, loss and gradient history, the initial and fitted
 histories) and can save it to HDF5 (``save``) and plot the fitted history against the measurement (``plot``).
 """
@@ -53,6 +58,7 @@ class Measurement:
     value: np.ndarray
     sigma: np.ndarray | None = None
     name: str = "measurement"
+    filter_width: float = 0.0  # > 0: the values are Gaussian low-passed with this σ_t [s] (``lowpass``)
 
     def __post_init__(self):
         t, v = np.asarray(self.time, float), np.asarray(self.value, float)
@@ -76,7 +82,7 @@ class Measurement:
         if m.sum() < 2:
             raise ConfigError(f"{self.name}: fewer than 2 samples in the window [{t0}, {t1}] s")
         sig = None if self.sigma is None else np.asarray(self.sigma)[m]
-        return Measurement(t[m], np.asarray(self.value)[m], sig, self.name)
+        return Measurement(t[m], np.asarray(self.value)[m], sig, self.name, self.filter_width)
 
     def binned(self, n_bins: int) -> Measurement:
         """Averages over ``n_bins`` equal time bins (σ of a bin: the mean σ, an uncertainty band is not noise)."""
@@ -92,7 +98,26 @@ class Measurement:
             return (np.bincount(k, weights=a, minlength=n_bins)[ok] / cnt[ok])
 
         sig = None if self.sigma is None else mean(np.asarray(self.sigma))
-        return Measurement(mean(t), mean(v), sig, self.name)
+        return Measurement(mean(t), mean(v), sig, self.name, self.filter_width)
+
+    def lowpass(self, width: float) -> Measurement:
+        """The history Gaussian low-passed with standard deviation ``width`` [s] (``gaussian_lowpass``, σ_k
+        likewise: the kernel-weighted mean of σ, as a band is not noise), at the same times.
+
+        Low-pass the whole record *before* ``window``/``binned``, so that the filter sees both sides of the window's
+        edges. ``history_loss`` then low-passes the simulated history with the same kernel, so that both sides of
+        the comparison are the same functional of their signals.
+        """
+        if not (width > 0):
+            raise ConfigError(f"a low-pass width must be positive, got {width}")
+        if self.filter_width:
+            raise ConfigError(f"{self.name} is already low-passed (width {self.filter_width:g} s)")
+        t = np.asarray(self.time)
+        cols = [np.asarray(self.value)] + ([] if self.sigma is None else [np.asarray(self.sigma)])
+        out = np.empty((len(cols), len(t)))
+        for a in range(0, len(t), 256):  # blocks of rows: the full kernel matrix of a long record is N² doubles
+            out[:, a:a + 256] = gaussian_lowpass(t, np.stack(cols, 1), t[a:a + 256], width, np).T
+        return Measurement(t, out[0], None if self.sigma is None else out[1], self.name, float(width))
 
     @classmethod
     def from_file(cls, path: str | Path) -> Measurement:
@@ -148,15 +173,40 @@ def moving_average(p, k: int):
     return jnp.convolve(p, ker, mode="same") / jnp.convolve(jnp.ones_like(p), ker, mode="same")
 
 
+def gaussian_lowpass(t, p, tq, width, xp=jnp):
+    """Gaussian low-pass of a sampled history p(t_i), evaluated at the times tq (any, not necessarily samples):
+
+        p̄(tq) = Σ_i w_i G(tq − t_i) p_i / Σ_i w_i G(tq − t_i),   G(s) = exp(−s²/(2 width²)),
+
+    with w_i the trapezoid weights of the samples (uniform steps: all equal). It is the convolution with a unit-area
+    Gaussian of standard deviation ``width`` by the trapezoid rule, normalised by the kernel mass inside the record
+    (so a constant is kept exactly, also near the ends, where the kernel is one-sided). p̄ is a smooth (C^∞) function
+    of tq: a shift of the simulated history by τ then changes the loss smoothly, unlike linear interpolation of a
+    spiky signal. ``p`` may hold several histories as columns (shape (N, m)). ``xp``: ``jax.numpy``
+    (differentiable) or ``numpy``.
+    """
+    t = xp.asarray(t)
+    dt = xp.diff(t)
+    w = xp.concatenate([dt[:1], dt[:-1] + dt[1:], dt[-1:]]) / 2
+    z = (xp.asarray(tq)[:, None] - t[None, :]) / width
+    g = w[None, :] * xp.exp(-0.5 * z * z)
+    num = g @ xp.asarray(p)
+    return num / (g.sum(axis=1) if num.ndim == 1 else g.sum(axis=1)[:, None])
+
+
 def history_loss(t_sim, p_sim, meas: Measurement, shift=0.0, smooth: int = 1):
     """L = mean_k [(p̄_sim(t_k − τ) − p_k)/s_k]² over the measured t_k inside the simulated span (see module doc);
-    p̄_sim is the simulated history averaged over ``smooth`` steps (1: raw)."""
-    p_sim = moving_average(p_sim, smooth)
+    p̄_sim is the simulated history averaged over ``smooth`` steps (1: raw) and resampled linearly, or, if the
+    measurement was low-passed (``Measurement.lowpass``), the simulated history low-passed with the same Gaussian
+    (``gaussian_lowpass``) evaluated at t_k − τ (``smooth`` is then ignored)."""
     t_m = jnp.asarray(meas.time)
     p_m = jnp.asarray(meas.value)
     tq = t_m - shift
     inside = (tq >= t_sim[0]) & (tq <= t_sim[-1])
-    ps = jnp.interp(tq, t_sim, p_sim)
+    if meas.filter_width:
+        ps = gaussian_lowpass(t_sim, p_sim, tq, meas.filter_width)
+    else:
+        ps = jnp.interp(tq, t_sim, moving_average(p_sim, smooth))
     if meas.sigma is not None:
         s = jnp.asarray(meas.sigma)
     else:
@@ -308,11 +358,33 @@ class FitResult:
         return path
 
 
+def smoothed_gradient(f: Callable[[dict[str, float]], float], u: dict[str, float], s: float, samples: int,
+                      rng: np.random.Generator) -> dict[str, float]:
+    """Antithetic Monte Carlo estimate of ∇L_s(u), L_s(u) = E_ε[f(u + s ε)], ε ~ N(0, I):
+
+        ĝ = (1/E) Σ_e ε_e [f(u + s ε_e) − f(u − s ε_e)] / (2 s),
+
+    unbiased for ∇L_s (Stein's identity ∇L_s = E[ε f(u + s ε)]/s; the antithetic pair cancels the even part of f).
+    For a quadratic f, ∇L_s = ∇f and ĝ = (1/E) Σ ε_e ε_eᵀ ∇f. Costs 2E evaluations of f.
+    """
+    names = list(u)
+    g = dict.fromkeys(names, 0.0)
+    for _ in range(samples):
+        eps = rng.standard_normal(len(names))
+        up = {n: u[n] + s * e for n, e in zip(names, eps)}
+        um = {n: u[n] - s * e for n, e in zip(names, eps)}
+        d = (f(up) - f(um)) / (2 * s)
+        for n, e in zip(names, eps):
+            g[n] += e * d / samples
+    return g
+
+
 def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeParameter],
         start: dict[str, float] | None = None, steps: int = 50, optimizer: optax.GradientTransformation | None = None,
         learning_rate: float = 0.1, time_shift: float | FreeParameter = 0.0, progress: bool = True,
         rel_tol: float = 0.0, callback: Callable[[int, dict[str, float], float], None] | None = None,
-        smooth: int = 1) -> FitResult:
+        smooth: int = 1, gradient: str = "exact", smoothing: float = 0.1, samples: int = 2,
+        seed: int = 0) -> FitResult:
     """Fit the free parameters of ``rollout`` so that its probe ``probe`` matches ``measurement``.
 
     Args:
@@ -330,6 +402,18 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         callback: called with (step, values, loss) after each evaluation.
         smooth: compare a centred moving average of the simulated history over this many steps (odd; 1: raw), e.g.
             the averaging time of the measurement, so single-step pressure spikes do not dominate the loss.
+            Ignored when the measurement is low-passed (``Measurement.lowpass``): the simulated history is then
+            low-passed with the same Gaussian, a smooth function of the time shift.
+        gradient: ``"exact"`` (default): dL/du by reverse-mode autodiff of the rollout; ``"smoothed"``: the
+            gradient of the Gaussian-smoothed loss L_s(u) = E_ε[L(u + s ε)], ε ~ N(0, I) on the unconstrained u
+            of the rollout's parameters, estimated from forward runs only with ``samples`` antithetic pairs
+            (``smoothed_gradient``); a fitted time shift is not smoothed (it does not enter the dynamics, the loss
+            is C^∞ in it): its derivative is the mean of the exact ∂L/∂τ over those runs. For long
+            rollouts whose loss jumps at tiny parameter changes (chaotic splash, flipping surface flags) the exact
+            gradient is that of one branch and far larger than the trend; L_s keeps the trend on the scale s.
+        smoothing: s, the smoothing width on the unconstrained parameters (``"smoothed"`` only).
+        samples: antithetic pairs per step (each pair costs two forward runs; plus one at the centre).
+        seed: of the smoothing directions (a new set every step, reproducible).
     """
     names = [p.name for p in free]
     by_name = {p.name: p for p in free}
@@ -363,13 +447,36 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
     def loss(out: Outputs, extra):
         shift = extra[TIME_SHIFT] if shift_free else fixed_shift
         h = history(out)
-        return history_loss(out.time, h, measurement, shift, smooth), (out.time, moving_average(h, smooth))
+        if measurement.filter_width:
+            shown = gaussian_lowpass(out.time, h, out.time, measurement.filter_width)
+        else:
+            shown = moving_average(h, smooth)
+        return history_loss(out.time, h, measurement, shift, smooth), (out.time, shown)
 
     def evaluate(theta: dict[str, float]):
         phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
         extra = {TIME_SHIFT: theta[TIME_SHIFT]} if shift_free else {}
         (val, (t_sim, p_sim)), g = rollout.value_and_grad(loss, phys, has_aux=True, extra=extra)
         return val, np.asarray(t_sim), np.asarray(p_sim), g
+
+    if gradient not in ("exact", "smoothed"):
+        raise ConfigError(f"gradient must be 'exact' or 'smoothed', got {gradient!r}")
+    if gradient == "smoothed" and not (smoothing > 0 and samples >= 1):
+        raise ConfigError(f"a smoothed gradient needs smoothing > 0 and samples >= 1, got {smoothing}, {samples}")
+    # value and exact d/dτ of the loss of one forward run (τ acts on the comparison only, not on the dynamics)
+    loss_jit = jax.jit(jax.value_and_grad(lambda out, e: loss(out, e), argnums=1, has_aux=True))
+    dyn = [n for n in names if n != TIME_SHIFT]
+
+    def value_at(theta: dict[str, float]):
+        phys = {n: v for n, v in theta.items() if n != TIME_SHIFT}
+        extra = {TIME_SHIFT: jnp.asarray(theta[TIME_SHIFT])} if shift_free else {}
+        (val, (t_sim, p_sim)), ge = loss_jit(rollout.forward(phys), extra)
+        return float(val), np.asarray(t_sim), np.asarray(p_sim), float(ge[TIME_SHIFT]) if shift_free else 0.0
+
+    rng = np.random.default_rng(seed)
+
+    def to_theta(u_):
+        return {n: float(by_name[n].physical(u_[n])) for n in names}
 
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1)))
     u = {n: jnp.asarray(by_name[n].unconstrained(float(start[n]))) for n in names}
@@ -381,8 +488,23 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
     t0 = time.perf_counter()
     p_first = None
     for it in range(steps + 1):
-        theta = {n: float(by_name[n].physical(u[n])) for n in names}
-        val, t_sim, p_sim, g = evaluate(theta)
+        theta = to_theta(u)
+        if gradient == "exact":
+            val, t_sim, p_sim, g = evaluate(theta)
+        else:
+            val, t_sim, p_sim, dtau = value_at(theta)
+            dtaus = [dtau]
+
+            def f_dyn(ud):
+                v, _, _, d = value_at(to_theta({**u, **ud}))
+                dtaus.append(d)
+                return v
+
+            gu = smoothed_gradient(f_dyn, {n: float(u[n]) for n in dyn}, smoothing, samples, rng) if dyn else {}
+            du0 = dtheta_du(u)
+            if shift_free:  # d/dτ of the smoothed loss = mean of the exact ∂L/∂τ over the smoothing samples
+                gu[TIME_SHIFT] = float(np.mean(dtaus)) * float(du0[TIME_SHIFT])
+            g = {n: gu[n] / float(du0[n]) for n in names}  # recorded as dL_s/dθ
         if p_first is None:
             p_first = p_sim
         for n in names:
@@ -400,8 +522,11 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         if it > 0 and rel_tol > 0 and all(
                 abs(hist_v[n][-1] - hist_v[n][-2]) <= rel_tol * max(abs(hist_v[n][-2]), 1e-300) for n in names):
             break
-        du = dtheta_du(u)
-        grad_u = {n: jnp.asarray(g[n]) * du[n] for n in names}
+        if gradient == "exact":
+            du = dtheta_du(u)
+            grad_u = {n: jnp.asarray(g[n]) * du[n] for n in names}
+        else:
+            grad_u = {n: jnp.asarray(gu[n]) for n in names}
         updates, state = opt.update(grad_u, state, u)
         u = optax.apply_updates(u, updates)
     return FitResult(
@@ -411,8 +536,10 @@ def fit(rollout: Rollout, probe: str, measurement: Measurement, free: list[FreeP
         shift_final=hist_v[TIME_SHIFT][-1] if shift_free else fixed_shift,
         wall_s=time.perf_counter() - t0,
         meta={"scene": rollout.sim.config.scene, "n_steps": rollout.n_steps, "checkpoint": rollout.checkpoint,
-              "smooth_steps": smooth},
+              "smooth_steps": smooth, "lowpass_s": measurement.filter_width, "gradient": gradient,
+              **({"smoothing": smoothing, "samples": samples, "seed": seed} if gradient == "smoothed" else {})},
     )
 
 
-__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "history_loss", "moving_average"]
+__all__ = ["FitResult", "FreeParameter", "Measurement", "TIME_SHIFT", "fit", "gaussian_lowpass", "history_loss",
+           "moving_average", "smoothed_gradient"]

@@ -55,8 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--data", required=True,
                    help="measured history: a text file (t [s], p [Pa][, sigma [Pa]]) or lobovsky:SENSOR "
                         "(single run, unweighted) or lobovsky:sensor2:band (median, weighted by the percentile band)")
-    f.add_argument("--free", action="append", default=[], required=True, metavar="NAME=LO:HI[:log|lin]",
-                   help="a fitted parameter and its range (cs_gas, cs_liquid, ecs_min, ecs_max, nu_liquid, ...)")
+    f.add_argument("--free", action="append", default=[], metavar="NAME=LO:HI[:log|lin]",
+                   help="a fitted parameter and its range (cs_gas, cs_liquid, ecs_min, ecs_max, nu_liquid, ...); "
+                        "may be left out if the time shift is fitted")
     f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE", help="starting value")
     f.add_argument("--steps", type=int, default=50, help="optimiser steps (default 50)")
     f.add_argument("--lr", type=float, default=0.1, help="Adam step size on the unconstrained parameters")
@@ -66,6 +67,15 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--time-shift", default="0", metavar="TAU|fit[:LO:HI]",
                    help="shift the simulation by TAU s, or fit the shift within [LO, HI] s (default ±0.05)")
     f.add_argument("--smooth", type=int, default=1, help="moving average of the simulated history over this many steps")
+    f.add_argument("--lowpass", type=float, default=0.0, metavar="S",
+                   help="compare Gaussian low-passed histories (std S seconds, both measurement and simulation; "
+                        "replaces --smooth)")
+    f.add_argument("--gradient", choices=("exact", "smoothed"), default="exact",
+                   help="exact: reverse-mode autodiff; smoothed: gradient of the loss Gaussian-smoothed over the "
+                        "unconstrained parameters, from antithetic forward runs (for chaotic long runs)")
+    f.add_argument("--smoothing", type=float, default=0.1, help="smoothing width on the unconstrained parameters")
+    f.add_argument("--samples", type=int, default=2, help="antithetic pairs per step (smoothed gradient)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the smoothing directions")
     f.add_argument("--checkpoint", type=int, default=-1, help="checkpoint chunk length (0 none, -1 sqrt(steps))")
     f.add_argument("--out", default="fit.h5", help="HDF5 history of parameters and loss (default fit.h5)")
     f.add_argument("--plot", default=None, help="PNG of the fitted history (default next to --out)")
@@ -149,6 +159,8 @@ def _cmd_fit(args) -> int:
         raise ConfigError(f"--t-end must be positive, got {t_end}")
     n_steps = max(1, math.ceil(t_end / sim.dt - 1e-9))
     free = [FreeParameter.parse(s) for s in args.free]
+    if not free and not args.time_shift.startswith("fit"):
+        raise ConfigError("nothing to fit: give --free NAME=LO:HI and/or --time-shift fit[:LO:HI]")
     if any(p.name == TIME_SHIFT for p in free):
         raise ConfigError("fit the time shift with --time-shift fit[:LO:HI], not --free")
     start = {}
@@ -173,6 +185,10 @@ def _cmd_fit(args) -> int:
         except ValueError:
             raise ConfigError(f"--time-shift expects a number of seconds or fit[:LO:HI], got {ts!r}") from None
     meas = _measurement(args.data)
+    if args.lowpass < 0:
+        raise ConfigError(f"--lowpass must be a non-negative width in seconds, got {args.lowpass}")
+    if args.lowpass > 0:
+        meas = meas.lowpass(args.lowpass)  # the whole record, before the window cuts it
     if args.window:
         try:
             t0, t1 = (float(x) for x in args.window.split(":"))
@@ -186,7 +202,8 @@ def _cmd_fit(args) -> int:
           f"{sim.dt:.3g} s, probe {args.probe} vs {meas.name} ({len(meas.time)} samples), free: "
           + ", ".join(f"{p.name} in ({p.lower:g}, {p.upper:g})" for p in free), file=sys.stderr)
     res = fit(ro, args.probe, meas, free, start=start, steps=args.steps, learning_rate=args.lr, time_shift=shift,
-              progress=not args.no_progress, smooth=args.smooth)
+              progress=not args.no_progress, smooth=args.smooth, gradient=args.gradient, smoothing=args.smoothing,
+              samples=args.samples, seed=args.seed)
     out = Path(args.out)
     res.save(out)
     plot = Path(args.plot) if args.plot else out.with_suffix(".png")

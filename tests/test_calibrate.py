@@ -90,6 +90,16 @@ def test_fit_command_writes_history_and_plot(tmp_path):
         assert f["fit/final"].shape == t.shape
     assert png.stat().st_size > 1000
     assert cli.main(args[:-1] + ["--free", "cs_gaz=1:2"]) == 2
+    assert cli.main(args[:-1] + ["--lowpass", "-0.001"]) == 2
+    assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(data)]) == 2  # nothing to fit
+    # a low-passed, smoothed-gradient fit through the command line
+    assert cli.main(args + ["--lowpass", str(3 * sim.dt), "--gradient", "smoothed", "--samples", "1"]) == 0
+    with h5py.File(h5, "r") as f:
+        import json
+
+        summary = json.loads(f.attrs["summary"])
+        assert summary["gradient"] == "smoothed" and summary["lowpass_s"] == pytest.approx(3 * sim.dt)
+        assert np.all(np.isfinite(f["history/loss"][()]))
     assert cli.main(["fit", "piston", "--probe", "gas_mid", "--data", str(tmp_path / "none.csv"),
                      "--free", "cs_gas=100:1000"]) == 2
 
@@ -108,3 +118,98 @@ def test_value_and_grad_with_an_extra_survives_a_capacity_regrowth():
     assert tight.model.grid.max_neighbors > 4  # it did grow
     assert set(g) == {"cs_gas", TIME_SHIFT} and np.isfinite(g["cs_gas"])
     assert val > 0 and g[TIME_SHIFT] == pytest.approx(val / 1.1, rel=1e-12)  # d/dτ of L0 (1 + τ) = L0
+
+
+def test_gaussian_lowpass_of_a_gaussian_pulse_is_the_analytic_convolution():
+    """G_a * G_s: a pulse A exp(−t²/2a²) low-passed with width s is A a/√(a²+s²) exp(−t²/2(a²+s²)); a constant
+    stays exactly constant, also at the record's ends (the kernel is renormalised there)."""
+    from jcmps.calibrate import gaussian_lowpass
+
+    t = np.linspace(-1.0, 1.0, 4001)
+    a, s = 0.03, 0.02
+    tq = np.linspace(-0.2, 0.2, 41) + 1e-4
+    got = np.asarray(gaussian_lowpass(jnp.asarray(t), jnp.exp(-0.5 * (jnp.asarray(t) / a) ** 2), jnp.asarray(tq), s))
+    c2 = a * a + s * s
+    np.testing.assert_allclose(got, a / np.sqrt(c2) * np.exp(-0.5 * tq**2 / c2), rtol=0, atol=1e-10)
+    ends = np.array([-1.0, -0.99, 0.99, 1.0])
+    np.testing.assert_allclose(gaussian_lowpass(t, np.full_like(t, 3.5), ends, 0.1, np), 3.5, rtol=1e-14)
+
+
+def test_lowpass_loss_value_and_smooth_shift_derivative():
+    """Measurement and simulation low-passed alike: the right shift gives a loss at the discretisation level, the
+    loss of a pulse shifted by τ is the analytic one, and d/dτ agrees with central differences to 1e-6 (the
+    low-passed loss is C^∞ in τ; the linearly interpolated one is only piecewise smooth)."""
+    a, s, tau, sig = 0.01, 0.02, 0.015, 0.1
+    t_m = np.linspace(0.0, 1.0, 5001)
+    pulse = lambda t: np.exp(-0.5 * ((t - 0.5) / a) ** 2)  # noqa: E731
+    meas = Measurement(t_m, pulse(t_m), np.full_like(t_m, sig)).lowpass(s).window(0.3, 0.7)
+    assert meas.filter_width == s and np.max(meas.value) == pytest.approx(a / np.hypot(a, s), rel=1e-6)
+    t_sim = jnp.linspace(0.0, 1.0, 2001)
+    p_sim = jnp.asarray(pulse(np.asarray(t_sim) + tau))  # the simulation runs τ early
+    assert float(history_loss(t_sim, p_sim, meas, tau)) < 1e-12  # τ > 0 delays the simulation
+    # unshifted: both low-passed pulses are Gaussians of variance c² = a² + s², τ apart
+    c = np.hypot(a, s)
+    q = meas.time
+    expect = np.mean(((a / c) * (np.exp(-0.5 * ((q - 0.5 + tau) / c) ** 2) - np.exp(-0.5 * ((q - 0.5) / c) ** 2))
+                      / sig) ** 2)
+    assert float(history_loss(t_sim, p_sim, meas, 0.0)) == pytest.approx(expect, rel=1e-6)
+    f = lambda x: history_loss(t_sim, p_sim, meas, x)  # noqa: E731
+    g = float(jax.grad(f)(0.005))
+    fd = (float(f(0.005 + 1e-6)) - float(f(0.005 - 1e-6))) / 2e-6
+    assert g == pytest.approx(fd, rel=1e-6)
+    with pytest.raises(ConfigError, match="already low-passed"):
+        meas.lowpass(s)
+
+
+def test_lowpass_loss_gradient_through_a_rollout_matches_finite_differences():
+    """d/dCs_g of the low-passed loss (and d/dτ) through a 40-step piston rollout against central differences."""
+    from jcmps.differentiable import fd_check
+
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false", "solver.tol=1e-12"]))
+    ro = Rollout(sim, 40, ["cs_gas"])
+    truth = ro.forward({"cs_gas": 340.0})
+    t = np.asarray(truth.time)
+    meas = Measurement(t, np.asarray(truth.probes[:, 0]), name="twin").lowpass(4 * sim.dt).window(t[5], t[-5])
+    loss = lambda o: history_loss(o.time, o.probes[:, 0], meas, 0.3 * sim.dt)  # noqa: E731
+    r = fd_check(ro, loss, {"cs_gas": 300.0}, "cs_gas", rel_step=1e-4)
+    assert r["fd_consistency"] < 1e-4, r
+    assert r["rel_error"] < 1e-5, r
+    assert abs(r["grad"]) > 0
+
+
+def test_smoothed_gradient_is_the_antithetic_estimate_and_ignores_fine_roughness():
+    """ĝ = (1/E) Σ ε_e [f(u + sε_e) − f(u − sε_e)]/2s: for a quadratic exactly (1/E) Σ ε_e ε_eᵀ ∇f; a fine
+    oscillation (whose own derivative, 500, swamps the trend) changes it by O(amplitude/s) only."""
+    from jcmps.calibrate import smoothed_gradient
+
+    def quad(u):
+        return (u["a"] - 1.0) ** 2 + 3.0 * (u["b"] + 0.5) ** 2 + u["a"] * u["b"]
+
+    u = {"a": 0.2, "b": 0.1}
+    grad = np.array([2 * (0.2 - 1.0) + 0.1, 6 * (0.1 + 0.5) + 0.2])
+    g = smoothed_gradient(quad, u, 0.3, 5, np.random.default_rng(7))
+    eps = np.random.default_rng(7).standard_normal((5, 2))
+    np.testing.assert_allclose([g["a"], g["b"]], eps.T @ eps @ grad / 5, rtol=1e-12)
+
+    def rough(v):
+        return (v["x"] - 1.0) ** 2 + 0.05 * np.sin(v["x"] / 1e-4)
+
+    g = smoothed_gradient(rough, {"x": 0.0}, 0.3, 400, np.random.default_rng(1))["x"]
+    assert g == pytest.approx(-2.0, abs=0.5)  # the trend; the exact derivative at 0 is −2 + 500
+
+
+def test_synthetic_twin_with_the_smoothed_gradient():
+    """The same twin fitted from forward runs only (one antithetic pair per step, s = 0.05 on u): within 3 % of
+    340 m/s in 20 steps (measured: 336.3 m/s, loss 0.126 → 2.0e-4)."""
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false"]))
+    ro = Rollout(sim, 60, ["cs_gas"])
+    truth = ro.forward({"cs_gas": 340.0})
+    meas = Measurement(np.asarray(truth.time), np.asarray(truth.probes[:, 0]), name="twin")
+    res = fit(ro, "gas_mid", meas, [FreeParameter("cs_gas", 100.0, 1000.0)], start={"cs_gas": 1.3 * 340.0},
+              steps=20, learning_rate=0.1, progress=False, gradient="smoothed", smoothing=0.05, samples=1)
+    assert res.final["cs_gas"] == pytest.approx(340.0, rel=0.03), res.values["cs_gas"]
+    assert res.loss[-1] < 1e-2 * res.loss[0]
+    assert res.summary()["gradient"] == "smoothed"
+    with pytest.raises(ConfigError, match="smoothed gradient needs"):
+        fit(ro, "gas_mid", meas, [FreeParameter("cs_gas", 100.0, 1000.0)], steps=1, progress=False,
+            gradient="smoothed", samples=0)
