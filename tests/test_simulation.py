@@ -136,7 +136,7 @@ def test_hdf5_output_layout(tmp_path):
         (["scheme.ecs=maybe"], "scheme.ecs"),
         (["run.dt=0.5"], "Courant"),
         (["cs=-3"], "params.cs"),
-        (["l0=0.007"], "whole multiple of l0"),
+        (["l0=0.007"], "whole multiple of params.l0"),
         (["solver.method=lu"], "solver.method"),
     ],
 )

@@ -31,7 +31,7 @@ def cells_along(length: float, l0: float, name: str) -> int:
         raise ConfigError(f"{name} = {length:g} m is {n:.3g} spacings of l0 = {l0:g} m: more than "
                           f"{MAX_CELLS_PER_AXIS} per axis; raise l0")
     if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
-        raise ConfigError(f"{name} = {length:g} m must be a positive whole multiple of l0 = {l0:g} m")
+        raise ConfigError(f"{name} = {length:g} m must be a positive whole multiple of params.l0 = {l0:g} m")
     return int(round(n))
 
 
