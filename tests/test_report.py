@@ -59,8 +59,9 @@ def test_stability_table_records_outcomes_and_named_causes(tmp_path):
 
 
 def test_accuracy_table_columns_failed_run_and_work_precision_png(tmp_path):
+    # 0.2 s: by then classic MPS has settled (at 0.1 s its mean bottom pressure is still 25-34 % off)
     ok = report.AccuracyCase("hydrostatic", "bottom pressure error", lambda l0, over: validate.hydrostatic(
-        [f"l0={l0}", "run.t_end=0.1", *over]), quick=(0.025, 0.02), full=(0.02,))
+        [f"l0={l0}", "run.t_end=0.2", *over]), quick=(0.025, 0.02), full=(0.02,))
     bad = report.AccuracyCase("dambreak_ko", "front", lambda l0, over: validate.dambreak_ko(
         [f"l0={l0}", "run.courant=6", "run.max_courant=10", *over]), quick=(KO_L / 10,), full=(KO_L / 10,),
         variants=("enhanced",))
