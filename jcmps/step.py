@@ -417,7 +417,8 @@ def run_chunk(state: State, phys: Physics, model: Model, n_steps: int,
 
     n_active = n_steps if n_active is None else n_active
     t_stop = jnp.inf if t_stop is None else t_stop
-    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(lambda s: step(s, phys, model), state)[1])
+    shapes = jax.eval_shape(lambda s: step(s, phys, model), state)[1]
+    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
 
     def masked(s, i):
         go = (i < n_active) & (s.time < t_stop)
