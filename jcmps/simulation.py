@@ -497,7 +497,7 @@ def _first_bad_step(rec: StepRecord, solver: SolverOptions, speed_limit: float,
 
     bad_finite = ~np.asarray(rec.finite)
     # with scheme.adaptive_dt a step of Δt_k = dt_ratio Δt moves a particle l0 at speed_limit / dt_ratio
-    step_limit = speed_limit / np.asarray(getattr(rec, "dt_ratio", 1.0))
+    step_limit = speed_limit / np.asarray(rec.dt_ratio)
     bad_speed = np.asarray(rec.max_speed) > step_limit
     bad_dense = np.asarray(rec.n_ratio_max) > solver.max_n_ratio
     bad_sparse = np.asarray(rec.n_ratio_min) < solver.min_n_ratio

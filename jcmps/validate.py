@@ -466,7 +466,7 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     contact_speed = 0.5 * math.pi * prm.speed / math.tan(math.radians(deadrise))
     window = 2 * l0 / contact_speed
     q = sc["dynamic_pressure"]
-    # the run ends on a whole chunk, a little past t_end: the peaks are taken up to t_end (before the chines)
+    # the run ends on the first step at or after t_end: the peaks are taken up to t_end (before the chines)
     until = t <= t_end
     sensors = [n for n in res.probe_names if "tap_" not in n]
     taps = [n for n in res.probe_names if "tap_" in n]
