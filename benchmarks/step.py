@@ -16,14 +16,20 @@ Prints one JSON object per line on stdout, one line per requested size (progress
 3. **Chunk timing.** ``run_chunk`` is compiled ahead of time (``compile_s``), run once as a warm-up chunk, then a
    second chunk from the same state is timed with ``jax.block_until_ready``: ``ms_per_step`` is its mean. The
    measured steps use the scene's own Courant number (0.1), not the spin-up one.
-4. **Preconditioner and warm start.** The same chunk is run three more times from the same state: warm-started
-   without preconditioner (``ms_per_step_plain``, ``cg_iters_plain_mean``; its probe pressures against the
-   preconditioned chunk's give ``probe_max_rel_diff``, relative to the largest probe pressure, and the final
-   pressure fields ``p_max_rel_diff``, relative to the largest pressure), cold
-   (``solver.warm_start = false``) without preconditioner (``cg_iters_cold_mean``, the issue's reference count)
-   and cold with the preconditioner (``cg_iters_cold_precond_mean``). ``iters_ratio`` = ``cg_iters_mean`` /
-   ``cg_iters_cold_mean``; ``speedup_vs_plain`` = ``ms_per_step_plain`` / ``ms_per_step``. The timed chunks are
-   interleaved (preconditioned, plain, preconditioned, plain, ...) ``--repeats`` times and the best of each kept.
+4. **Tolerance, preconditioner and warm start.** The timed chunk runs the solver as configured: the multigrid
+   preconditioner and ``solver.density_tol`` (default 1e-6; ``--density-tol`` sets it), the stop once the residual,
+   as a one-step number-density error, is below it (``jcmps.ppe.tolerance``). The same chunk is run again from the
+   same state with ``density_tol = 0`` (the relative tolerance ``tol`` = 1e-8 alone: ``ms_per_step_strict``,
+   ``cg_iters_strict_mean``), without preconditioner at that tolerance (``ms_per_step_plain``,
+   ``cg_iters_plain_mean``), cold (``solver.warm_start = false``) without preconditioner (``cg_iters_cold_mean``,
+   the issue's reference count) and cold with it (``cg_iters_cold_precond_mean``). ``iters_ratio`` =
+   ``cg_iters_strict_mean`` / ``cg_iters_cold_mean`` compares equal tolerances; ``iters_ratio_default`` puts the
+   configured chunk's ``cg_iters_mean`` over the same cold count. ``probe_max_rel_diff`` and ``p_max_rel_diff``
+   (largest probe and final pressure difference over the largest value) compare the strict preconditioned chunk
+   with the plain one (they agree within the solver tolerance); ``density_tol_probe_max_rel_diff`` and
+   ``density_tol_p_max_rel_diff`` compare the configured chunk with the plain one. ``speedup_vs_plain`` and
+   ``speedup_strict_vs_plain`` are ``ms_per_step_plain`` over ``ms_per_step`` and ``ms_per_step_strict``. The
+   three timed chunks are interleaved ``--repeats`` times and the best of each kept.
 5. **Split.** One step on the measured state is cut into three separately compiled phases: (a) the neighbour
    build at the predicted positions, (b) everything else in ``jcmps.step.step`` (prediction, pair geometry,
    viscosity, number densities and free surface, sources, ``ppe.assemble``, projection with the gradient,
@@ -40,15 +46,11 @@ Prints one JSON object per line on stdout, one line per requested size (progress
    interpolated log-log between its measured sizes (627 to 23865 particles) and extrapolated with the last
    segment's exponent beyond them (``peer_extrapolated``): ``peer_ms_per_step``, ``peer_ratio`` = peer / jcmps.
    The peer's dam break (1.0 m tank, 0.25 m × 0.5 m column) is not the same geometry as this one: equal particle
-   count, not equal work.
+   count, not equal work. The peer solves its PPE to machine precision (relative residual 2e-16), jcmps to
+   ``solver.density_tol`` (step 4).
 
-8. **Density tolerance.** One more warm chunk with ``solver.density_tol = --density-tol`` (the solve may stop once
-   the residual, as a one-step density error, is below it; ``jcmps.ppe.tolerance``): ``cg_iters_density_tol_mean``,
-   ``ms_per_step_density_tol`` (one chunk, not interleaved), ``density_tol_probe_max_rel_diff`` and
-   ``density_tol_p_max_rel_diff`` against the plain chunk.
-
-After the sizes, one summary line: ``scaling_exponent``, the least-squares slope of log ``ms_per_step`` against log
-``n_particles`` over the sizes measured, and ``compile_s`` of the full two-phase step (``run_chunk`` of
+After the sizes, one summary line: ``scaling_exponent`` (``scaling_exponent_strict``, ``_plain``), the least-squares slope of log ``ms_per_step``
+(``ms_per_step_strict``, ``_plain``) against log ``n_particles`` over the sizes measured, and ``compile_s`` of the full two-phase step (``run_chunk`` of
 ``--two-phase-scene``, multiphase on, at its default resolution; ``--two-phase-scene none`` skips it).
 
 Fields besides those named above: ``requested_size``; ``split_sum_ms`` and ``solve_frac`` (solve / split sum);
@@ -346,6 +348,13 @@ def peer_ms_per_step(n_particles: int, peers_dir: str) -> dict:
             "peer_largest_n": int(ns[-1])}
 
 
+def rel_diff(a, b) -> float:
+    """max |a − b| / max |b| (0 when b is all zero, e.g. probes still dry)."""
+    a, b = np.asarray(a), np.asarray(b)
+    scale = float(np.max(np.abs(b))) if b.size else 0.0
+    return float(np.max(np.abs(a - b))) / scale if scale > 0 else 0.0
+
+
 def two_phase_compile_s(scene: str) -> dict:
     """Compile time of ``run_chunk`` for a multiphase scene at its default resolution."""
     sim = Simulation(load_config(scene, ["run.progress=false"]))
@@ -370,43 +379,37 @@ def bench_size(k: int, steps: int, args) -> dict:
     log(f"  spin-up: {int(state.step)} steps to t = {float(state.time):.4f} s in {time.perf_counter() - t0:.1f} s")
     phys, courant, dt = measurement_physics(sim)
 
+    if args.density_tol is not None:
+        model = with_solver(model, density_tol=args.density_tol)
     model, compile_s = warm_chunk(state, phys, model, steps)
-    plain = with_solver(model, preconditioner="none")
-    compile_chunk(state, phys, plain, steps)
-    _, rec_plain, _ = timed_chunk(state, phys, plain, steps)  # warm-up of the plain chunk
+    strict = with_solver(model, density_tol=0.0)
+    plain = with_solver(strict, preconditioner="none")
+    for variant in (strict, plain):
+        compile_chunk(state, phys, variant, steps)
+        timed_chunk(state, phys, variant, steps)  # warm-up
     log(f"  compile {compile_s:.1f} s, warm-up chunks done")
-    seconds, seconds_plain = math.inf, math.inf
+    seconds, seconds_strict, seconds_plain = math.inf, math.inf, math.inf
     for _ in range(args.repeats):  # interleaved, best of each
         t, rec, p_pre = timed_chunk(state, phys, model, steps)
         seconds = min(seconds, t)
+        t, rec_strict, p_strict = timed_chunk(state, phys, strict, steps)
+        seconds_strict = min(seconds_strict, t)
         t, rec_plain, p_plain = timed_chunk(state, phys, plain, steps)
         seconds_plain = min(seconds_plain, t)
     log(f"  timed chunk: {1e3 * seconds / steps:.1f} ms/step, {np.mean(rec.cg_iters):.0f} CG iterations; "
+        f"density_tol 0: {1e3 * seconds_strict / steps:.1f} ms/step, {np.mean(rec_strict.cg_iters):.0f}; "
         f"plain: {1e3 * seconds_plain / steps:.1f} ms/step, {np.mean(rec_plain.cg_iters):.0f}")
     _, rec_cold, _ = timed_chunk(state, phys, cold_model(plain), steps)
-    _, rec_cold_pre, _ = timed_chunk(state, phys, cold_model(model), steps)
+    _, rec_cold_pre, _ = timed_chunk(state, phys, cold_model(strict), steps)
     log(f"  cold chunks: {np.mean(rec_cold.cg_iters):.0f} CG iterations plain, "
         f"{np.mean(rec_cold_pre.cg_iters):.0f} preconditioned")
-    dens = {}
-    if args.density_tol > 0:
-        loose = with_solver(model, density_tol=args.density_tol)
-        compile_chunk(state, phys, loose, steps)
-        t_loose, rec_loose, p_loose = timed_chunk(state, phys, loose, steps)
-        dens = {"density_tol": args.density_tol, "cg_iters_density_tol_mean": float(np.mean(rec_loose.cg_iters)),
-                "ms_per_step_density_tol": 1e3 * t_loose / steps,
-                "density_tol_probe_max_rel_diff": float(np.max(np.abs(rec_loose.probes - rec_plain.probes)))
-                / max(float(np.max(np.abs(rec_plain.probes))), 1e-300),
-                "density_tol_p_max_rel_diff": float(np.max(np.abs(p_loose - p_plain)) / np.max(np.abs(p_plain)))}
-        log(f"  density_tol {args.density_tol:g}: {dens['cg_iters_density_tol_mean']:.0f} CG iterations")
     split = split_step(state, phys, model)
     total = sum(split["split_ms"].values())
     log(f"  split: {', '.join(f'{n} {v:.1f}' for n, v in split['split_ms'].items())} ms")
     bw = bandwidth(state, phys, model, args)
     log(f"  matvec {bw['matvec_gbs']:.1f} GB/s, triad {bw['stream_gbs']:.1f} GB/s")
 
-    warm_iters, cold_iters = float(np.mean(rec.cg_iters)), float(np.mean(rec_cold.cg_iters))
-    p_scale = float(np.max(np.abs(rec_plain.probes))) if rec_plain.probes.size else 0.0
-    probe_diff = float(np.max(np.abs(rec.probes - rec_plain.probes))) / p_scale if p_scale > 0 else 0.0
+    strict_iters, cold_iters = float(np.mean(rec_strict.cg_iters)), float(np.mean(rec_cold.cg_iters))
     ms = 1e3 * seconds / steps
     peer = peer_ms_per_step(sim.n_particles, args.peers)
     return {
@@ -422,18 +425,24 @@ def bench_size(k: int, steps: int, args) -> dict:
         "steps": steps,
         "preconditioner": model.solver.preconditioner,
         "tol": model.solver.tol,
+        "density_tol": model.solver.density_tol,
         "ms_per_step": ms,
+        "cg_iters_mean": float(np.mean(rec.cg_iters)),
+        "ms_per_step_strict": 1e3 * seconds_strict / steps,
+        "cg_iters_strict_mean": strict_iters,
         "ms_per_step_plain": 1e3 * seconds_plain / steps,
         "speedup_vs_plain": seconds_plain / seconds,
+        "speedup_strict_vs_plain": seconds_plain / seconds_strict,
         "compile_s": compile_s,
-        "cg_iters_mean": warm_iters,
         "cg_iters_plain_mean": float(np.mean(rec_plain.cg_iters)),
         "cg_iters_cold_mean": cold_iters,
         "cg_iters_cold_precond_mean": float(np.mean(rec_cold_pre.cg_iters)),
-        "iters_ratio": warm_iters / cold_iters,
-        "probe_max_rel_diff": probe_diff,
-        "p_max_rel_diff": float(np.max(np.abs(p_pre - p_plain)) / np.max(np.abs(p_plain))),
-        **dens,
+        "iters_ratio": strict_iters / cold_iters,
+        "iters_ratio_default": float(np.mean(rec.cg_iters)) / cold_iters,
+        "probe_max_rel_diff": rel_diff(rec_strict.probes, rec_plain.probes),
+        "p_max_rel_diff": rel_diff(p_strict, p_plain),
+        "density_tol_probe_max_rel_diff": rel_diff(rec.probes, rec_plain.probes),
+        "density_tol_p_max_rel_diff": rel_diff(p_pre, p_plain),
         **bw,
         **peer,
         "peer_ratio": peer["peer_ms_per_step"] / ms if peer else None,
@@ -441,8 +450,8 @@ def bench_size(k: int, steps: int, args) -> dict:
         **split,
         "split_sum_ms": total,
         "solve_frac": split["split_ms"]["solve"] / total,
-        "converged": bool(all(np.all(r.converged) for r in (rec, rec_plain, rec_cold, rec_cold_pre))),
-        "finite": bool(all(np.all(r.finite) for r in (rec, rec_plain, rec_cold, rec_cold_pre))),
+        "converged": bool(all(np.all(r.converged) for r in (rec, rec_strict, rec_plain, rec_cold, rec_cold_pre))),
+        "finite": bool(all(np.all(r.finite) for r in (rec, rec_strict, rec_plain, rec_cold, rec_cold_pre))),
         "grid": {"cell_capacity": model.grid.cell_capacity, "max_neighbors": model.grid.max_neighbors},
         "device": jax.devices()[0].device_kind,
         "jax": jax.__version__,
@@ -472,8 +481,8 @@ def parse_args(argv=None):
     parser.add_argument("--spinup-steps", type=int, default=200, help="cap on the spin-up steps")
     parser.add_argument("--spinup-courant", type=float, default=0.2, help="Courant number of the spin-up")
     parser.add_argument("--repeats", type=int, default=2, help="interleaved timed chunks per variant (best kept)")
-    parser.add_argument("--density-tol", type=float, default=1e-6,
-                        help="also run a chunk with this solver.density_tol (0: skip)")
+    parser.add_argument("--density-tol", type=float, default=None,
+                        help="solver.density_tol of the measured chunks (default: the scene's, 1e-6; 0: off)")
     parser.add_argument("--stream-mb", type=float, default=256.0, help="MiB per array of the bandwidth triad")
     parser.add_argument("--peers", default=os.path.join(os.path.dirname(os.environ.get(
         "JCMPS_DATA", "/work/shared/data").rstrip("/")), "peers"), help="folder of the peer figures")
@@ -513,8 +522,9 @@ def main(argv=None) -> None:
         n = np.log([r["n_particles"] for r in done.values()])
         t = np.log([r["ms_per_step"] for r in done.values()])
         summary["scaling_exponent"] = float(np.polyfit(n, t, 1)[0])
-        t_plain = np.log([r["ms_per_step_plain"] for r in done.values()])
-        summary["scaling_exponent_plain"] = float(np.polyfit(n, t_plain, 1)[0])
+        for variant in ("strict", "plain"):
+            t_v = np.log([r[f"ms_per_step_{variant}"] for r in done.values()])
+            summary[f"scaling_exponent_{variant}"] = float(np.polyfit(n, t_v, 1)[0])
     summary["peer_ratio"] = [r.get("peer_ratio") for r in done.values()]
     if args.two_phase_scene != "none":
         log(f"compiling the two-phase step of {args.two_phase_scene}")

@@ -221,8 +221,15 @@ class SolverOptions:
         multigrid_coarsest: coarsen until at most this many aggregates remain (then solved densely). Kept small:
             the dense Cholesky of a 128–240 aggregate level took anywhere from 0.25 to 100 ms per call on the
             shared 2-core CPU (the LAPACK call is erratic there), against 0.01 ms at 16.
-        density_tol: with ε > 0, the solve may also stop once the residual, as a one-step number-density error
-            Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even above ``tol``; 0: off.
+        density_tol: with ε > 0 (default 1e-6), the solve also stops once the residual, as a one-step
+            number-density error Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even
+            above ``tol``; 0: off (``tol`` alone). In the Koshizuka & Oka dam break the scheme's own density
+            deviation (largest mean n/n0, 1.02774 at ε = 0) is unchanged to 1e-5 at ε = 1e-6 and 1e-5 and moves to
+            1.02694 at 1e-4, while CG needs 73, 39, 26 and 11 iterations per step; the validation cases stay
+            within their run-to-run scatter at 1e-6 and 1e-5. The one-particle load at a wedge's wetting front
+            does not: the wedge scene keeps ε = 0 (see ``jcmps.scenes.slamming``). Finite-difference checks of
+            gradients need ``density_tol = 0`` with a tight ``tol``: a stop on an absolute threshold makes the
+            iteration count, hence the solution, jump with the parameters.
         multigrid_float32: apply the V-cycle in single precision (half the memory traffic; CG, its residual and
             the solution stay in double precision; the solution is then a less smooth function of the parameters
             within the tolerance, which finite-difference checks at tight tolerances notice).
@@ -243,7 +250,7 @@ class SolverOptions:
     smoother_ratio: float = 2.0
     multigrid_coarsest: int = 16
     multigrid_float32: bool = False
-    density_tol: float = 0.0
+    density_tol: float = 1e-6
 
     def validate(self) -> None:
         _check_choice("solver.method", self.method, ("cg", "gmres"))

@@ -169,6 +169,25 @@ def matvec(system: PPESystem, j, y):
     return y - jnp.sum(system.coef * y[j], axis=1)
 
 
+def slot_major(system: PPESystem, j):
+    """(â, j) transposed to neighbour-slot-major layout (K, N), the layout ``slot_matvec`` reads."""
+    return system.coef.T, j.T
+
+
+def slot_matvec(coef_t, j_t, y):
+    """Â y = y − Σ_k â_{i,k} y_{j(i,k)}, accumulated one neighbour slot k at a time from slot-major (K, N) arrays.
+
+    The same product as ``matvec`` up to summation order. XLA fuses the K unrolled gather–multiply–add terms into
+    one pass over contiguous rows of â and j, without the N × K temporary of gathered y that ``matvec``'s row
+    reduction writes and reads back. Measured single-threaded on the spun-up dam break (2-core CPU, 32 MiB L3):
+    0.29 against 0.36 ms at 19 604 rows, 1.34 against 1.52 ms at 71 576, 8.0 against 23.6 ms at 272 720, where
+    the temporary no longer fits in the cache."""
+    acc = y
+    for k in range(j_t.shape[0]):
+        acc = acc - coef_t[k] * y[j_t[k]]
+    return acc
+
+
 def _lineax_solver(opts: SolverOptions, atol):
     if opts.method == "cg":
         return lx.CG(rtol=0.0, atol=atol, max_steps=opts.max_iters)
@@ -219,7 +238,8 @@ def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid
         return None
     coef = jax.lax.stop_gradient(system.coef)
     sys_ng = system._replace(coef=coef)
-    mv = lambda y: matvec(sys_ng, j, y)  # noqa: E731
+    coef_t, j_t = slot_major(sys_ng, j)
+    mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
     if kind == "chebyshev":
         lam = gershgorin(jnp.ones_like(system.rhs), jnp.sum(jnp.abs(coef), axis=1))
         one = jnp.ones_like(system.rhs)
@@ -228,7 +248,8 @@ def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid
         return None
     dtype = jnp.float32 if opts.multigrid_float32 else coef.dtype
     sys_p = sys_ng._replace(coef=coef.astype(dtype), rhs=system.rhs.astype(dtype))
-    mv_p = lambda y: matvec(sys_p, j, y)  # noqa: E731
+    coef_pt = coef_t.astype(dtype)
+    mv_p = lambda y: slot_matvec(coef_pt, j_t, y)  # noqa: E731
     mg = multigrid(sys_p, j, cell_xy, grid_shape, opts.multigrid_coarsest)
     # built once per solve: keep XLA from fusing (recomputing) parts of the setup inside the CG loop
     mg = jax.lax.optimization_barrier(mg)
@@ -245,7 +266,8 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid
     ``cell_xy`` ((ix, iy) of every particle on the neighbour grid) and ``grid_shape`` are needed by the multigrid
     preconditioner only (see ``preconditioner``)."""
     precond = preconditioner(system, j, opts, cell_xy, grid_shape)
-    mv = lambda y: matvec(system, j, y)  # noqa: E731
+    coef_t, j_t = slot_major(system, j)  # transposed once per solve, read by every product of the solve
+    mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
 

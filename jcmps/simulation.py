@@ -152,7 +152,7 @@ def load_config(source: str | Path | dict[str, Any], overrides: list[str] | dict
         scene=spec.name,
         params=from_table(spec.params, tables["params"], "params"),
         scheme=from_table(Scheme, tables["scheme"], "scheme", base=Scheme(**spec.scheme)),
-        solver=from_table(SolverOptions, tables["solver"], "solver"),
+        solver=from_table(SolverOptions, tables["solver"], "solver", base=SolverOptions(**spec.solver)),
         run=from_table(RunOptions, tables["run"], "run", base=spec.run),
     )
     cfg.scheme.validate()

@@ -165,7 +165,7 @@ def test_lowpass_loss_gradient_through_a_rollout_matches_finite_differences():
     """d/dCs_g of the low-passed loss (and d/dτ) through a 40-step piston rollout against central differences."""
     from jcmps.differentiable import fd_check
 
-    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false", "solver.tol=1e-12"]))
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false", "solver.tol=1e-12", "solver.density_tol=0"]))
     ro = Rollout(sim, 40, ["cs_gas"])
     truth = ro.forward({"cs_gas": 340.0})
     t = np.asarray(truth.time)

@@ -18,7 +18,7 @@ from jcmps.simulation import Simulation, load_config
 
 @pytest.fixture(scope="module")
 def piston():
-    sim = Simulation(load_config("piston", ["l0=0.005", "solver.tol=1e-12", "run.progress=false"]))
+    sim = Simulation(load_config("piston", ["l0=0.005", "solver.tol=1e-12", "solver.density_tol=0", "run.progress=false"]))
     assert sim.config.scheme.ecs and sim.config.scheme.multiphase
     ro = Rollout(sim, 60, ["cs_gas", "ecs_min", "ecs_max", "cs_liquid", "nu_liquid", "initial_speed"])
     vals = ro.base_values()
@@ -73,7 +73,7 @@ def test_non_finite_gradient_names_the_parameter(piston):
 def test_dam_break_gradient_wrt_liquid_sound_speed():
     """A weakly compressible liquid (artificial Cs = 50 m/s: κ on the PPE diagonal), 50 steps of a dam break."""
     sim = Simulation(load_config("dam_break", ["l0=0.02", "column_width=0.3", "tank_width=0.6", "tank_height=0.4",
-                                               "cs=50", "solver.tol=1e-12", "run.progress=false"]))
+                                               "cs=50", "solver.tol=1e-12", "solver.density_tol=0", "run.progress=false"]))
     ro = Rollout(sim, 50, ["cs_liquid"], probes=(Probe("column_bottom", 0.15, 0.0, 0.04),))
     vals = ro.base_values()
     assert vals["cs_liquid"] == 50.0
@@ -92,7 +92,7 @@ def test_dam_break_gradient_wrt_liquid_sound_speed():
 def test_wedge_force_gradient_wrt_liquid_sound_speed():
     """A body force history is differentiable too: the mean vertical force on a wedge entering a weakly
     compressible liquid (Cs = 50 m/s), 40 steps, against central finite differences."""
-    sim = Simulation(load_config("wedge_entry", ["l0=0.015", "cs=50", "gravity=0", "solver.tol=1e-12",
+    sim = Simulation(load_config("wedge_entry", ["l0=0.015", "cs=50", "gravity=0", "solver.tol=1e-12", "solver.density_tol=0",
                                                  "run.progress=false"]))
     ro = Rollout(sim, 40, ["cs_liquid", "rho_liquid"])
     vals = ro.base_values()

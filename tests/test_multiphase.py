@@ -177,7 +177,7 @@ def test_closed_domain_compatibility_only_shifts_the_pressure_level():
     source = jnp.asarray(rng.normal(size=n))
     lap_w = ops.hl_weights(pairs, 3.1, 18.9764, 0.5386, member)
     dt = 1e-3
-    opts = SolverOptions(tol=1e-12, max_iters=5000)
+    opts = SolverOptions(tol=1e-12, max_iters=5000, density_tol=0.0)
     fixed = ppe.closed_domain_compatibility(source, kappa, member, no_surface)
     assert abs(float(jnp.sum(fixed))) < 1e-9 * float(jnp.sum(jnp.abs(source)))
     p = [ppe.solve(ppe.assemble(lap_w, pairs.j, member, no_surface, rho, kappa, source, jnp.zeros(n), dt, cc),

@@ -136,8 +136,8 @@ def test_multigrid_coarse_operators_are_galerkin_products(sysgrid):
 def test_preconditioned_solve_matches_plain_cg(sysgrid, kind, f32):
     system, j, cells, shape = sysgrid
     guess = jnp.zeros_like(system.rhs)
-    plain = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner="none"), cells, shape)
-    pre = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner=kind, multigrid_float32=f32),
+    plain = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner="none", density_tol=0.0), cells, shape)
+    pre = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner=kind, multigrid_float32=f32, density_tol=0.0),
                     cells, shape)
     assert bool(plain.converged) and bool(pre.converged) and float(pre.residual) <= 1e-11
     p0 = np.asarray(plain.p)
@@ -151,7 +151,7 @@ def test_jacobi_is_plain_cg_on_the_unit_diagonal_operator(sysgrid):
 
 
 def test_dam_break_pressure_history_is_unchanged_by_the_preconditioner():
-    over = ["run.progress=false", "run.t_end=0.03"]
+    over = ["run.progress=false", "run.t_end=0.03", "solver.density_tol=0"]  # the relative tolerance alone
     plain = Simulation(load_config("dam_break_ko", over + ["solver.preconditioner=none"])).run()
     mg = Simulation(load_config("dam_break_ko", over + ["solver.preconditioner=multigrid"])).run()
     rp, rm = plain.records, mg.records

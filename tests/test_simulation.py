@@ -44,9 +44,11 @@ def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
 
 def test_warm_start_starts_close_and_saves_iterations():
     """In a tank at rest the previous pressure leaves < 5 % of the right-hand side as initial residual, once the
-    start-up transient is over (until about step 115 the initial residual grows to 0.6 as the column settles)."""
-    warm = _sim("hydrostatic", "run.t_end=0.08").run()
-    cold = _sim("hydrostatic", "run.t_end=0.08", "solver.warm_start=false").run()
+    start-up transient is over (until about step 115 the initial residual grows to 0.6 as the column settles).
+    Solved to the relative tolerance alone (``density_tol = 0``): with the default density tolerance the previous
+    pressure is itself less converged and leaves about 7 %."""
+    warm = _sim("hydrostatic", "run.t_end=0.08", "solver.density_tol=0").run()
+    cold = _sim("hydrostatic", "run.t_end=0.08", "solver.warm_start=false", "solver.density_tol=0").run()
     assert np.median(warm.records.initial_residual[130:]) < 0.05
     assert np.all(cold.records.initial_residual == 1.0)
     assert np.mean(warm.records.cg_iters) < np.mean(cold.records.cg_iters)

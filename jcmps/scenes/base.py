@@ -54,8 +54,8 @@ class SceneSetup:
 
 @dataclass(frozen=True)
 class SceneSpec:
-    """A registered scene: its parameter dataclass, builder, default run options, default scheme switches (a
-    TOML ``[scheme]`` table overrides them) and a one-line description."""
+    """A registered scene: its parameter dataclass, builder, default run options, default scheme switches and
+    solver options (TOML ``[scheme]`` and ``[solver]`` tables override them) and a one-line description."""
 
     name: str
     params: type
@@ -63,6 +63,7 @@ class SceneSpec:
     run: RunOptions
     description: str
     scheme: dict[str, Any] = field(default_factory=dict)
+    solver: dict[str, Any] = field(default_factory=dict)
 
     def parameters(self) -> list[tuple[str, Any, str]]:
         """(name, default, help) of every scene parameter."""

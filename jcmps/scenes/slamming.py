@@ -250,6 +250,9 @@ register(
     SceneSpec(
         "wedge_entry", WedgeParams, build_wedge, RunOptions(t_end=0.03, courant=0.1, output_interval=0.005),
         "wedge (deadrise, half-width) entering flat water at constant speed or in free fall",
+        # the one-particle load at the wetting front needs a converged solve: with solver.density_tol = 1e-6 the
+        # median face peak at 30 deg, l0 = 5 mm rose from 16.3-16.9 to 19.7-20.0 (1/2) rho V^2 (three runs each)
+        solver={"density_tol": 0.0},
     )
 )
 register(
