@@ -37,8 +37,10 @@ Prints one JSON object per line on stdout, one line per requested size (progress
    package's own ``step`` traced with ``neighbors.build`` and ``ppe.solve`` replaced by functions that return the
    results of (a) and (c), so the split follows ``step`` exactly rather than a copy of it. Each phase reports the
    median of repeated calls.
-6. **Bandwidth.** ``ppe.matvec`` on the measured system (best of repeated jitted calls) against a STREAM-like
-   triad a = b + s c on float64 arrays of ``--stream-mb`` MiB each, measured in the same run: ``matvec_gbs`` counts
+6. **Bandwidth.** ``ppe.slot_matvec``, the product the solver applies (neighbour-slot-major arrays), on the
+   measured system (best of repeated jitted calls; ``matvec_row_major_ms``: the row-major ``ppe.matvec``)
+   against a STREAM-like triad a = b + s c on float64 arrays of ``--stream-mb`` MiB each, measured in the same
+   run: ``matvec_gbs`` counts
    the bytes the product must move, 12 N K + 16 N (â_ij in float64, j as int32, y and the result),
    ``stream_gbs`` counts 3 arrays per triad, ``bandwidth_frac`` = their ratio. ``coef_fill`` is the fraction of the
    N K slots that hold a non-zero â_ij (the rest is list padding and dummy neighbours).
@@ -310,16 +312,17 @@ def bandwidth(state, phys, model: Model, args) -> dict:
     """The PPE matvec's achieved bandwidth against a triad measured now (see the module docstring, item 6)."""
     _, _, system, j, _, *_ = phase_inputs(state, phys, model)
     n, k = j.shape
-    mv = jax.jit(ppe.matvec)
     y = system.rhs
-    t_mv = best_seconds(mv, system, j, y)
+    coef_t, j_t = jax.block_until_ready(jax.jit(ppe.slot_major)(system, j))
+    t_mv = best_seconds(jax.jit(ppe.slot_matvec), coef_t, j_t, y)
+    t_rows = best_seconds(jax.jit(ppe.matvec), system, j, y)
     mv_bytes = 12 * n * k + 16 * n
     m = int(args.stream_mb * 2**20 // 8)
     b, c = jnp.ones(m), jnp.full(m, 2.0)
     triad = jax.jit(lambda b, c: b + 3.0 * c)
     t_tr = best_seconds(triad, b, c)
     mv_gbs, tr_gbs = mv_bytes / t_mv / 1e9, 3 * 8 * m / t_tr / 1e9
-    return {"matvec_ms": 1e3 * t_mv, "matvec_bytes": mv_bytes, "matvec_gbs": mv_gbs, "stream_gbs": tr_gbs,
+    return {"matvec_ms": 1e3 * t_mv, "matvec_row_major_ms": 1e3 * t_rows, "matvec_bytes": mv_bytes, "matvec_gbs": mv_gbs, "stream_gbs": tr_gbs,
             "bandwidth_frac": mv_gbs / tr_gbs, "coef_fill": float(jnp.mean(system.coef != 0)),
             "neighbor_width": k}
 
