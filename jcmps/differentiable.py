@@ -16,8 +16,9 @@ built on ``jcmps.step.step``, so ``jax.grad`` of any scalar function of the outp
   gathers. Their capacities are fixed for a rollout: an overflow is detected after the run and the rollout grows
   them and runs again (``Rollout.value_and_grad`` does this), exactly like the host loop of ``Simulation``.
 * **The PPE** is differentiated implicitly (``jcmps.ppe.solve``: ``lax.custom_linear_solve`` with an adjoint CG
-  solve of Âᵀ = Â whose tolerance is relative to the adjoint right-hand side, like the forward solve). For gradient
-  checks against finite differences use a tight ``solver.tol`` (1e-12).
+  solve of Âᵀ = Â whose tolerance is relative to the adjoint right-hand side; the forward solve may also stop at
+  ``solver.density_tol``). For gradient checks against finite differences use a tight ``solver.tol`` (1e-12) and
+  ``solver.density_tol = 0``: an absolute stopping threshold makes the forward solution jump with the parameters.
 * **Checkpointing** (``checkpoint=L``): the n steps run as an outer ``lax.scan`` over ⌈n/L⌉ chunks, each chunk an
   inner scan wrapped in ``jax.checkpoint``. The backward pass keeps only the chunk-start states and recomputes one
   chunk at a time, so memory is O(n/L · state + L · step residuals), O(√n) for L ≈ √n (the default), instead of

@@ -389,6 +389,23 @@ def test_ppe_operator_is_symmetric_with_unit_diagonal(sysdata):
     assert off.max() <= 0.0
 
 
+def test_slot_major_product_is_the_row_major_product(sysdata):
+    """The solver's product (neighbour-slot-major arrays, summed slot by slot) is Â y to rounding, and so is its
+    derivative with respect to the coefficients (the implicit gradient of the solve goes through it)."""
+    system, j = sysdata["system"], sysdata["pairs"].j
+    rng = np.random.default_rng(7)
+    y = jnp.asarray(rng.normal(size=system.rhs.shape[0]))
+    coef_t, j_t = ppe.slot_major(system, j)
+    assert coef_t.shape == j_t.shape == j.shape[::-1]
+    ref = np.asarray(ppe.matvec(system, j, y))
+    np.testing.assert_allclose(np.asarray(ppe.slot_matvec(coef_t, j_t, y)), ref, rtol=0,
+                               atol=1e-14 * np.abs(ref).max())
+    w = jnp.asarray(rng.normal(size=y.shape[0]))
+    g_rows = jax.grad(lambda c: w @ ppe.matvec(system._replace(coef=c), j, y))(system.coef)
+    g_slots = jax.grad(lambda c: w @ ppe.slot_matvec(*ppe.slot_major(system._replace(coef=c), j), y))(system.coef)
+    np.testing.assert_allclose(np.asarray(g_slots), np.asarray(g_rows), rtol=1e-14, atol=1e-14)
+
+
 def test_ppe_operator_is_positive_definite(sysdata):
     system, j = sysdata["system"], sysdata["pairs"].j
     rng = np.random.default_rng(6)
