@@ -118,6 +118,10 @@ class Scheme:
             (Dn/Dt) runs over its non-gas neighbours only (liquid, wall, dummy) and its n (for ECS) counts each gas
             neighbour by its volume, w_ij n0/n_j; gas and wall rows keep every neighbour. Both are zero at a flat
             interface at rest on the lattice.
+        projection: ``"mps"`` (the default: HL Laplacian in the PPE, the gradient of ``gradient``/``gc`` in the
+            projection) or ``"exact"``: the PPE operator is D W D^T built from the source's own HS divergence D and
+            the projection uses its adjoint G = −M⁻¹ D^T (a symmetric pair form, no GC), so that the projected
+            velocity meets the source's divergence target to the solver tolerance (``jcmps.projection``).
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
     """
@@ -158,6 +162,7 @@ class Scheme:
     adaptive_dt: float = 0.0
     adaptive_dt_min: float = 0.01
     interface_source: Literal["all", "phase"] = "all"
+    projection: Literal["mps", "exact"] = "mps"
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -168,6 +173,7 @@ class Scheme:
         _check_choice("scheme.gradient_offset", self.gradient_offset, ("fluid", "liquid"))
         _check_choice("scheme.mixture_kappa_rows", self.mixture_kappa_rows, ("fluid", "liquid"))
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
+        _check_choice("scheme.projection", self.projection, ("mps", "exact"))
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
         _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)

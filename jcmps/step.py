@@ -34,7 +34,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import multiphase as mp, neighbors, operators as ops, ppe
+from . import multiphase as mp, neighbors, operators as ops, ppe, projection as proj
 from .bodies import BodyMotion
 from .config import Scheme, SolverOptions
 from .kernels import hl_lattice_scale, hs_lattice_scale, lattice_constants
@@ -188,6 +188,14 @@ def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
 
 
+def _needs_preconditioner(opts: SolverOptions, n: int) -> bool:
+    """Whether ``ppe.preconditioner`` would build one (so the exact PPE assembles the Laplacian system)."""
+    kind = opts.preconditioner
+    if kind == "auto":
+        kind = "multigrid" if n >= opts.multigrid_min_particles else "none"
+    return opts.method == "cg" and kind == "multigrid"
+
+
 def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
     """Rows that the count rule of the free-surface test (``scheme.surface_count``) takes as free surface.
 
@@ -267,6 +275,14 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                             sch.surface_count * model.count_n)
         surface = surface | (member & ~gas & few)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
+    exact = sch.projection == "exact"
+    if exact:
+        # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
+        phase_rows = sch.multiphase and sch.source == "hs" and sch.interface_source == "phase"
+        fwd, rev = proj.pair_masks(pairs, model.re_ppe, active, gas if phase_rows else None,
+                                   (fluid & ~gas) if phase_rows else None)
+        volume = model.hs_scale / hs_lattice_scale(sch.re_ppe)
+        exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid)
     if sch.source == "hs":
         if sch.multiphase and sch.interface_source == "phase":
             # liquid rows measure the liquid's compression, not the gas's beside it (mp.phase_source_terms)
@@ -277,6 +293,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
             dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
             n_src = n_ppe
+        if exact:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
+            dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
@@ -294,10 +312,23 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
             pairs, model.re_ppe, member
         )
-    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
-                          sch.closed_compatibility)
-    # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
-    sol = ppe.solve(system, pairs.j, state.p, model.solver, nl.cell_xy, model.grid.shape)
+    if exact:
+        if sch.closed_compatibility:
+            source = ppe.closed_domain_compatibility(source, kappa, member & ~surface, member & surface)
+        system = proj.assemble(exact_op, member, surface, kappa, source, state.p, dt)
+        lap_system = None
+        if _needs_preconditioner(model.solver, system.rhs.shape[0]):
+            # the MPS-Laplacian system (spectrally close) preconditions the exact operator
+            lap_system = ppe.assemble(jax.lax.stop_gradient(lap_w), pairs.j, member, surface,
+                                      jax.lax.stop_gradient(rho), jax.lax.stop_gradient(kappa),
+                                      jnp.zeros_like(source), state.p, dt)
+        precond = proj.preconditioner(system, lap_system, pairs.j, model.solver, nl.cell_xy, model.grid.shape)
+        sol = proj.solve(system, state.p, model.solver, precond)
+    else:
+        system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
+                              sch.closed_compatibility)
+        # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
+        sol = ppe.solve(system, pairs.j, state.p, model.solver, nl.cell_xy, model.grid.shape)
     p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
 
     # 6. projection
@@ -306,8 +337,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     p_ext = jnp.where(
         dummy, p[anchor] + rho[anchor] * (phys.gravity @ (pos_star - pos_star[:, anchor])), p
     )
-    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
-    if sch.multiphase:
+    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc and not exact else None
+    if exact:
+        # G = −M⁻¹ D^T on the PPE's own pressure (dummy particles carry none: they have no row of D)
+        accel = proj.acceleration(exact_op, p)
+    elif sch.multiphase:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
         pair_inv_rho = 2.0 / (rho_all[:, None] + rho_all[pairs.j])
