@@ -122,6 +122,10 @@ class Scheme:
             projection) or ``"exact"``: the PPE operator is D W D^T built from the source's own HS divergence D and
             the projection uses its adjoint G = −M⁻¹ D^T (a symmetric pair form, no GC), so that the projected
             velocity meets the source's divergence target to the solver tolerance (``jcmps.projection``).
+        projection_wall_kappa: with ``projection = "exact"``, wall rows take the compressibility of the fluid in
+            their kernel, κ_w = (1/n0) Σ_{j fluid} w_ij κ_j (``jcmps.projection.wall_compressibility``), instead of
+            κ = 0: the exact wall row constrains the divergence of the fluid within re_ppe of the wall, which
+            is as compressible as that fluid.
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
     """
@@ -163,6 +167,7 @@ class Scheme:
     adaptive_dt_min: float = 0.01
     interface_source: Literal["all", "phase"] = "all"
     projection: Literal["mps", "exact"] = "mps"
+    projection_wall_kappa: bool = False
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))

@@ -104,6 +104,13 @@ def diagonal(op: ExactOperator, kappa_dt2):
     return (jnp.sum(op.w[op.j] * (op.cx**2 + op.cy**2), axis=1) + op.w * (op.sx**2 + op.sy**2) + kappa_dt2)
 
 
+def wall_compressibility(pairs: ops.Pairs, re: float, n0: float, kappa0, fluid):
+    """κ_w,i = (1/n0) Σ_{j fluid, r < re} w_ij κ0_j: the compressibility of the fluid in a row's kernel, weighted
+    by its share of the lattice number density (half of κ_fluid at a flat wall, 0 at a dry wall)."""
+    w = ops.pair_weights(pairs, re, fluid)
+    return jnp.sum(w * kappa0[pairs.j], axis=1) / n0
+
+
 class ExactSystem(NamedTuple):
     """The exact PPE, scaled by its diagonal: Â = D^{-1/2} A D^{-1/2} on the unknown rows, identity elsewhere.
 

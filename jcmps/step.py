@@ -188,12 +188,12 @@ def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
 
 
-def _needs_preconditioner(opts: SolverOptions, n: int) -> bool:
-    """Whether ``ppe.preconditioner`` would build one (so the exact PPE assembles the Laplacian system)."""
-    kind = opts.preconditioner
-    if kind == "auto":
-        kind = "multigrid" if n >= opts.multigrid_min_particles else "none"
-    return opts.method == "cg" and kind == "multigrid"
+def _needs_preconditioner(opts: SolverOptions) -> bool:
+    """Whether the exact PPE is preconditioned by the MPS-Laplacian multigrid: only when ``solver.preconditioner``
+    names ``"multigrid"``. ``"auto"`` runs plain CG on the unit-diagonal system: the Laplacian multigrid is not
+    spectrally close to D W D^T (whose odd–even modes it does not see) and took 4 times as many iterations on the
+    piston at l0 = 1.25 mm (1723 against 424 at the first step)."""
+    return opts.method == "cg" and opts.preconditioner == "multigrid"
 
 
 def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
@@ -315,9 +315,12 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     if exact:
         if sch.closed_compatibility:
             source = ppe.closed_domain_compatibility(source, kappa, member & ~surface, member & surface)
+        if sch.projection_wall_kappa:
+            kappa = jnp.where(kind == WALL, proj.wall_compressibility(pairs, model.re_ppe, model.n0_ppe, kappa0,
+                                                                      fluid), kappa)
         system = proj.assemble(exact_op, member, surface, kappa, source, state.p, dt)
         lap_system = None
-        if _needs_preconditioner(model.solver, system.rhs.shape[0]):
+        if _needs_preconditioner(model.solver):
             # the MPS-Laplacian system (spectrally close) preconditions the exact operator
             lap_system = ppe.assemble(jax.lax.stop_gradient(lap_w), pairs.j, member, surface,
                                       jax.lax.stop_gradient(rho), jax.lax.stop_gradient(kappa),

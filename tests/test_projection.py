@@ -160,3 +160,13 @@ def test_solve_gradient_matches_finite_difference():
     h = 1e-4
     fd = (float(f(1.0 + h)) - float(f(1.0 - h))) / (2 * h)
     assert abs(g - fd) <= 1e-5 * abs(fd)
+
+
+def test_projection_option_is_checked():
+    from jcmps.config import ConfigError
+    from jcmps.simulation import load_config
+
+    assert load_config("piston", ["scheme.projection=exact"]).scheme.projection == "exact"
+    assert load_config("piston").scheme.projection == "mps"
+    with pytest.raises(ConfigError, match="scheme.projection"):
+        load_config("piston", ["scheme.projection=adjoint"])
