@@ -126,6 +126,10 @@ class Scheme:
             their kernel, κ_w = (1/n0) Σ_{j fluid} w_ij κ_j (``jcmps.projection.wall_compressibility``), instead of
             κ = 0: the exact wall row constrains the divergence of the fluid within re_ppe of the wall, which
             is as compressible as that fluid.
+        projection_dummies: with ``projection = "exact"``: ``"anchor"`` (the default) — a dummy particle carries
+            its wall particle's pressure in G and its divergence row is added to that wall row's (A = E^T D W D^T E,
+            E the copy to dummies), so that a uniform pressure exerts no force next to a wall; ``"none"``: dummy
+            particles carry no pressure and have no row.
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
     """
@@ -168,6 +172,7 @@ class Scheme:
     interface_source: Literal["all", "phase"] = "all"
     projection: Literal["mps", "exact"] = "mps"
     projection_wall_kappa: bool = False
+    projection_dummies: Literal["anchor", "none"] = "anchor"
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -179,6 +184,7 @@ class Scheme:
         _check_choice("scheme.mixture_kappa_rows", self.mixture_kappa_rows, ("fluid", "liquid"))
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
         _check_choice("scheme.projection", self.projection, ("mps", "exact"))
+        _check_choice("scheme.projection_dummies", self.projection_dummies, ("anchor", "none"))
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
         _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)

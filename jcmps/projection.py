@@ -47,6 +47,8 @@ class ExactOperator(NamedTuple):
         rx, ry: (N, K) m_ji c_ij (the reverse pair's mask: what row j's divergence takes from u_i).
         sx, sy: (N,) Σ_j m_ij c_ij (the row's own velocity coefficient, with a minus sign).
         w: (N,) W_k = 1/(ρ_k M) on particles whose velocity is projected, 0 elsewhere.
+        carrier: (N,) int32 or None: with dummy particles carrying their wall particle's pressure, the particle
+            whose pressure each one carries (itself for every other particle); None: dummies carry none.
     """
 
     j: jax.Array
@@ -57,6 +59,21 @@ class ExactOperator(NamedTuple):
     sx: jax.Array
     sy: jax.Array
     w: jax.Array
+    carrier: jax.Array | None = None
+
+
+def extend(op: ExactOperator, p):
+    """E p: every particle's pressure, a dummy particle's being its wall particle's (p itself without carriers)."""
+    return p if op.carrier is None else p[op.carrier]
+
+
+def gather_rows(op: ExactOperator, r):
+    """E^T r: a wall row collects the rows of the dummy particles that carry its pressure (r itself without)."""
+    if op.carrier is None:
+        return r
+    n = r.shape[0]
+    own = op.carrier == jnp.arange(n)
+    return jnp.where(own, r, 0.0) + jax.ops.segment_sum(jnp.where(own, 0.0, r), op.carrier, num_segments=n)
 
 
 def pair_masks(pairs: ops.Pairs, re: float, active, gas=None, liquid=None):
@@ -70,16 +87,17 @@ def pair_masks(pairs: ops.Pairs, re: float, active, gas=None, liquid=None):
     return fwd, rev
 
 
-def build(pairs: ops.Pairs, re: float, n0: float, scale: float, volume: float, fwd, rev, rho, projected
-          ) -> ExactOperator:
+def build(pairs: ops.Pairs, re: float, n0: float, scale: float, volume: float, fwd, rev, rho, projected,
+          carrier=None) -> ExactOperator:
     """The operator for HS normalisation ``scale`` (s), relative volume ``volume`` (M), masks ``fwd``/``rev``
-    (``pair_masks``), density ``rho`` (N,) and the particles whose velocity is projected (``projected``)."""
+    (``pair_masks``), density ``rho`` (N,), the particles whose velocity is projected (``projected``) and the
+    optional ``carrier`` map of dummy particles (see ``ExactOperator``)."""
     c = (scale / n0) * re / pairs.r**3
     cx, cy = c * pairs.dx, c * pairs.dy
     fx, fy = jnp.where(fwd, cx, 0.0), jnp.where(fwd, cy, 0.0)
     w = jnp.where(projected, 1.0 / (rho * volume), 0.0)
     return ExactOperator(j=pairs.j, cx=fx, cy=fy, rx=jnp.where(rev, cx, 0.0), ry=jnp.where(rev, cy, 0.0),
-                         sx=jnp.sum(fx, axis=1), sy=jnp.sum(fy, axis=1), w=w)
+                         sx=jnp.sum(fx, axis=1), sy=jnp.sum(fy, axis=1), w=w, carrier=carrier)
 
 
 def divergence(op: ExactOperator, u):
@@ -94,14 +112,17 @@ def gradient(op: ExactOperator, p):
 
 
 def apply(op: ExactOperator, p, kappa_dt2):
-    """A p = −D(W M G p) + κ p/Δt² = D W D^T p + κ p/Δt² (p zero off the unknown rows)."""
-    v = op.w * gradient(op, p)
-    return kappa_dt2 * p - divergence(op, v)
+    """A p = E^T D W D^T E p + κ p/Δt² (p zero off the unknown rows; E the identity without carriers)."""
+    v = op.w * gradient(op, extend(op, p))
+    return kappa_dt2 * p - gather_rows(op, divergence(op, v))
 
 
 def diagonal(op: ExactOperator, kappa_dt2):
-    """A_ii = Σ_j W_j |m_ij c_ij|² + W_i |Σ_j m_ij c_ij|² + κ_i/Δt² (each neighbour listed once per row)."""
-    return (jnp.sum(op.w[op.j] * (op.cx**2 + op.cy**2), axis=1) + op.w * (op.sx**2 + op.sy**2) + kappa_dt2)
+    """A_ii = Σ_j W_j |m_ij c_ij|² + W_i |Σ_j m_ij c_ij|² + κ_i/Δt² (each neighbour listed once per row); with
+    carriers, the sum of these over the row and its dummies' rows (the cross terms left out: a positive diagonal
+    scaling, exact only without carriers)."""
+    d = jnp.sum(op.w[op.j] * (op.cx**2 + op.cy**2), axis=1) + op.w * (op.sx**2 + op.sy**2)
+    return gather_rows(op, d) + kappa_dt2
 
 
 def wall_compressibility(pairs: ops.Pairs, re: float, n0: float, kappa0, fluid):
@@ -126,12 +147,13 @@ class ExactSystem(NamedTuple):
 
 
 def assemble(op: ExactOperator, member, dirichlet, kappa, source, p_old, dt) -> ExactSystem:
-    """Rows: members (fluid, wall) off the free surface with a positive diagonal; b = S/Δt + κ p^k/Δt²."""
+    """Rows: members (fluid, wall) off the free surface with a positive diagonal; b = E^T S/Δt + κ p^k/Δt² (with
+    carriers a wall row's source collects its dummies' sources, ``source`` given at every particle)."""
     kdt = jnp.where(member, kappa, 0.0) / dt**2
     diag = diagonal(op, kdt)
     unknown = member & ~dirichlet & (diag > 0)
     sqrt_diag = jnp.sqrt(jnp.where(unknown, diag, 1.0))
-    b = source / dt + kappa * p_old / dt**2
+    b = gather_rows(op, source / dt) + kappa * p_old / dt**2
     rhs = jnp.where(unknown, b / sqrt_diag, 0.0)
     density_scale = dt**2 * jnp.max(jnp.where(unknown, sqrt_diag, 0.0))
     return ExactSystem(op=op, kappa_dt2=kdt, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown,
@@ -151,8 +173,8 @@ def pressure(system: ExactSystem, y):
 
 
 def acceleration(op: ExactOperator, p):
-    """W M G p = the pressure acceleration of the projection, u^{k+1} = u* − Δt · this (0 where W = 0)."""
-    return op.w * gradient(op, p)
+    """W M G E p = the pressure acceleration of the projection, u^{k+1} = u* − Δt · this (0 where W = 0)."""
+    return op.w * gradient(op, extend(op, p))
 
 
 def preconditioner(system: ExactSystem, laplacian_system, j, opts, cell_xy=None, grid_shape=None):

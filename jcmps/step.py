@@ -282,7 +282,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         fwd, rev = proj.pair_masks(pairs, model.re_ppe, active, gas if phase_rows else None,
                                    (fluid & ~gas) if phase_rows else None)
         volume = model.hs_scale / hs_lattice_scale(sch.re_ppe)
-        exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid)
+        carrier = None
+        if sch.projection_dummies == "anchor":
+            carrier = jnp.where(kind == DUMMY, state.anchor, jnp.arange(kind.shape[0], dtype=state.anchor.dtype))
+        exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid,
+                              carrier)
     if sch.source == "hs":
         if sch.multiphase and sch.interface_source == "phase":
             # liquid rows measure the liquid's compression, not the gas's beside it (mp.phase_source_terms)
@@ -315,9 +319,13 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     if exact:
         if sch.closed_compatibility:
             source = ppe.closed_domain_compatibility(source, kappa, member & ~surface, member & surface)
+        if exact_op.carrier is not None:  # a dummy row enters its wall row with its HS divergence only
+            hs_part = model.hs_scale * dndt_star / model.n0_ppe if sch.source == "hs" else 0.0
+            source = jnp.where(kind == DUMMY, hs_part, source)
         if sch.projection_wall_kappa:
-            kappa = jnp.where(kind == WALL, proj.wall_compressibility(pairs, model.re_ppe, model.n0_ppe, kappa0,
-                                                                      fluid), kappa)
+            kw = proj.wall_compressibility(pairs, model.re_ppe, model.n0_ppe, kappa0, fluid)
+            kw = proj.gather_rows(exact_op, jnp.where(solid, kw, 0.0))
+            kappa = jnp.where(kind == WALL, kw, kappa)
         system = proj.assemble(exact_op, member, surface, kappa, source, state.p, dt)
         lap_system = None
         if _needs_preconditioner(model.solver):

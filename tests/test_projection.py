@@ -17,8 +17,9 @@ RE = 3.1
 
 
 def _cloud(seed=0, nx=12, ny=10, jitter=0.25):
-    """A jittered lattice (l0 = 1): a liquid lower half, a gas upper half, wall particles along the bottom row,
-    free-surface (Dirichlet) rows along the top row, density 1000 / 1.2."""
+    """A jittered lattice (l0 = 1): a liquid lower half, a gas upper half, dummy particles along the bottom row and
+    wall particles above them (each dummy carrying its nearest wall particle's pressure), free-surface (Dirichlet)
+    rows along the top row, density 1000 / 1.2."""
     rng = np.random.default_rng(seed)
     pos = np.asarray(block(0.0, 0.0, nx, ny, 1.0)) + rng.uniform(-jitter, jitter, (2, nx * ny))
     pos = jnp.asarray(pos)
@@ -29,24 +30,30 @@ def _cloud(seed=0, nx=12, ny=10, jitter=0.25):
     assert not bool(nl.list_overflow) and not bool(nl.cell_overflow)
     pairs = ops.pair_geometry(pos, nl.idx)
     y = pos[1]
-    wall = y < 0.5
+    dummy = y < 0.5
+    wall = (y >= 0.5) & (y < 1.5)
     gas = (y > ny / 2) & ~wall
-    liquid = ~gas & ~wall
-    fluid = ~wall
+    liquid = ~gas & ~wall & ~dummy
+    fluid = ~wall & ~dummy
     dirichlet = y > ny - 1.5
+    pn = np.asarray(pos)
+    walls = np.nonzero(np.asarray(wall))[0]
+    near = walls[np.argmin(((pn[:, :, None] - pn[:, None, walls]) ** 2).sum(0), axis=1)]
+    carrier = jnp.asarray(np.where(np.asarray(dummy), near, np.arange(n)).astype(np.int32))
     rho = jnp.where(gas, 1.2, 1000.0)
     kappa = jnp.where(gas, 1.0 / (1.2 * 340.0**2), 1.0 / (1000.0 * 100.0**2))
-    kappa = jnp.where(wall, 0.0, kappa)
+    kappa = jnp.where(fluid, kappa, 0.0)
     return pos, pairs, dict(active=active, wall=wall, gas=gas, liquid=liquid, fluid=fluid, dirichlet=dirichlet,
-                            rho=rho, kappa=kappa, member=active)
+                            rho=rho, kappa=kappa, member=~dummy, carrier=carrier)
 
 
-def _operator(pairs, c, phase_rows=True, scale=None):
+def _operator(pairs, c, phase_rows=True, scale=None, carriers=True):
     n0 = lattice_constants(RE).n0
     s = hs_lattice_scale(RE) if scale is None else scale
     fwd, rev = proj.pair_masks(pairs, RE, c["active"], c["gas"] if phase_rows else None,
                                c["liquid"] if phase_rows else None)
-    return proj.build(pairs, RE, n0, s, s / hs_lattice_scale(RE), fwd, rev, c["rho"], c["fluid"])
+    return proj.build(pairs, RE, n0, s, s / hs_lattice_scale(RE), fwd, rev, c["rho"], c["fluid"],
+                      c["carrier"] if carriers else None)
 
 
 @pytest.mark.parametrize("phase_rows", [False, True])
@@ -91,9 +98,10 @@ def _dense(system, n):
     return np.asarray(jax.vmap(lambda e: proj.matvec(system, e))(eye)).T
 
 
-def test_operator_is_symmetric_positive_definite():
+@pytest.mark.parametrize("carriers", [False, True])
+def test_operator_is_symmetric_positive_definite(carriers):
     _, pairs, c = _cloud(seed=3)
-    op = _operator(pairs, c)
+    op = _operator(pairs, c, carriers=carriers)
     n = c["rho"].shape[0]
     dt = 0.5 / 100.0
     system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], jnp.zeros(n), jnp.zeros(n), dt)
@@ -104,7 +112,8 @@ def test_operator_is_symmetric_positive_definite():
     assert abs(xay - yax) <= 1e-13 * (abs(xay) + abs(yax))
     a = _dense(system, n)
     np.testing.assert_allclose(a, a.T, atol=1e-13)
-    np.testing.assert_allclose(np.diag(a), 1.0, rtol=1e-12)  # the exact diagonal scales Â to a unit diagonal
+    if not carriers:  # the exact diagonal scales Â to a unit diagonal (with carriers: cross terms left out)
+        np.testing.assert_allclose(np.diag(a), 1.0, rtol=1e-12)
     assert np.linalg.eigvalsh(0.5 * (a + a.T)).min() > 0
     # incompressible, Dirichlet rows only at the top: still definite
     system0 = proj.assemble(op, c["member"], c["dirichlet"], jnp.zeros(n), jnp.zeros(n), jnp.zeros(n), dt)
@@ -112,18 +121,20 @@ def test_operator_is_symmetric_positive_definite():
     assert np.linalg.eigvalsh(0.5 * (a0 + a0.T)).min() > 0
 
 
-def test_projected_velocity_meets_the_divergence_target():
-    """u^{k+1} = u* − Δt W M G p with p from the CG solve: κ(p − p^k)/Δt + D u^{k+1} = E (the target, with E a
-    random ECS-like term) at every unknown row, to the solver tolerance. With G replaced by the GC-free symmetric
-    form of the other mask (not −D^T) the same solve leaves an O(1) divergence error."""
+@pytest.mark.parametrize("carriers", [False, True])
+def test_projected_velocity_meets_the_divergence_target(carriers):
+    """u^{k+1} = u* − Δt W M G E p with p from the CG solve: κ(p − p^k)/Δt + E^T(D u^{k+1} − X) = 0 (X a random
+    ECS-like term; E^T adds a dummy's row to its wall's, the identity without carriers) at every unknown row, to the
+    solver tolerance. With G replaced by the form of the other mask (not −D^T) the same solve leaves an O(1)
+    divergence error."""
     _, pairs, c = _cloud(seed=5)
-    op = _operator(pairs, c)
+    op = _operator(pairs, c, carriers=carriers)
     n = c["rho"].shape[0]
     dt = 0.5 / 100.0
     rng = np.random.default_rng(6)
     u_star = jnp.where(c["fluid"], jnp.asarray(rng.normal(size=(2, n))), 0.0)
     extra = jnp.asarray(rng.normal(size=n))
-    p_old = jnp.asarray(rng.normal(size=n)) * 100.0
+    p_old = jnp.where(c["member"], jnp.asarray(rng.normal(size=n)) * 100.0, 0.0)
     source = -proj.divergence(op, u_star) + extra
     system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], source, p_old, dt)
     opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none")
@@ -131,14 +142,14 @@ def test_projected_velocity_meets_the_divergence_target():
     assert bool(sol.converged)
     p = sol.p
     u_new = u_star - dt * proj.acceleration(op, p)
-    res = c["kappa"] * (p - p_old) / dt + proj.divergence(op, u_new) - extra
+    res = c["kappa"] * (p - p_old) / dt + proj.gather_rows(op, proj.divergence(op, u_new) - extra)
     scale = float(jnp.max(jnp.abs(source)))
     unk = np.asarray(system.unknown)
     assert np.max(np.abs(np.asarray(res)[unk])) < 1e-9 * scale
     # a gradient that is not −M⁻¹D^T (the reverse mask dropped) does not project onto the target
     wrong = op._replace(rx=op.cx, ry=op.cy)
     u_bad = u_star - dt * proj.acceleration(wrong, p)
-    res_bad = c["kappa"] * (p - p_old) / dt + proj.divergence(op, u_bad) - extra
+    res_bad = c["kappa"] * (p - p_old) / dt + proj.gather_rows(op, proj.divergence(op, u_bad) - extra)
     assert np.max(np.abs(np.asarray(res_bad)[unk])) > 1e-3 * scale
 
 
@@ -170,3 +181,33 @@ def test_projection_option_is_checked():
     assert load_config("piston").scheme.projection == "mps"
     with pytest.raises(ConfigError, match="scheme.projection"):
         load_config("piston", ["scheme.projection=adjoint"])
+
+
+def test_uniform_pressure_exerts_no_force_next_to_a_wall_with_carriers():
+    """Three dummy rows under a wall row under fluid (unperturbed lattice): with every dummy carrying the pressure of
+    the wall particle above it, a uniform pressure gives G E p = 0 at the fluid next to the wall; with dummies
+    carrying none (``projection_dummies = "none"``) it pulls that fluid towards the wall."""
+    nx, ny = 16, 12
+    pos = jnp.asarray(block(0.0, 0.0, nx, ny, 1.0))
+    n = pos.shape[1]
+    grid = neighbors.make_grid((-2, -2), (nx + 2, ny + 2), RE, 1.0, RE)
+    active = jnp.ones(n, bool)
+    pairs = ops.pair_geometry(pos, neighbors.build(pos, active, grid, RE).idx)
+    x, y = np.asarray(pos[0]), np.asarray(pos[1])
+    dummy, wall = y < 3.0, (y > 3.0) & (y < 4.0)  # rows at y = 0.5, 1.5, 2.5 and 3.5
+    walls = np.nonzero(wall)[0]
+    above = walls[np.argmin(np.abs(x[:, None] - x[walls][None, :]), axis=1)]  # the wall particle above
+    carrier = jnp.asarray(np.where(dummy, above, np.arange(n)).astype(np.int32))
+    fluid = jnp.asarray(~dummy & ~wall)
+    fwd, rev = proj.pair_masks(pairs, RE, active)
+    n0 = lattice_constants(RE).n0
+    p = jnp.where(jnp.asarray(dummy), 0.0, 1000.0)
+    near = (y > 4.0) & (y < 7.0) & (x > 3.6) & (x < nx - 3.6)
+    for carry, expect_zero in ((carrier, True), (None, False)):
+        op = proj.build(pairs, RE, n0, hs_lattice_scale(RE), 1.0, fwd, rev, jnp.ones(n), fluid, carry)
+        g = np.asarray(proj.gradient(op, proj.extend(op, p)))[:, near]
+        if expect_zero:
+            assert np.max(np.abs(g)) < 1e-9
+        else:
+            # G points away from the wall (the row next to it most): the acceleration −G/ρ pulls into it
+            assert np.max(g[1]) > 100.0 and np.min(g[1]) > -1e-9
