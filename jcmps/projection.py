@@ -111,6 +111,20 @@ def gradient(op: ExactOperator, p):
     return jnp.stack([jnp.sum(op.rx * pj, axis=1) + op.sx * p, jnp.sum(op.ry * pj, axis=1) + op.sy * p])
 
 
+def gradient_difference(op: ExactOperator, p):
+    """M (G_d p)_k = Σ_j (m_jk p_j − m_kj p_k) c_kj = M G p − 2 p_k Σ_j m_kj c_kj: the difference form, zero for a
+    uniform p on any stencil but not −D^T (``"exact_difference"``)."""
+    g = gradient(op, p)
+    return jnp.stack([g[0] - 2.0 * op.sx * p, g[1] - 2.0 * op.sy * p])
+
+
+def apply_difference(op: ExactOperator, p, kappa_dt2):
+    """A_d p = −E^T D(W M G_d E p) + κ p/Δt²: the PPE whose projection u* − Δt W M G_d E p meets the same divergence
+    target; not symmetric (solved by GMRES)."""
+    v = op.w * gradient_difference(op, extend(op, p))
+    return kappa_dt2 * p - gather_rows(op, divergence(op, v))
+
+
 def apply(op: ExactOperator, p, kappa_dt2):
     """A p = E^T D W D^T E p + κ p/Δt² (p zero off the unknown rows; E the identity without carriers)."""
     v = op.w * gradient(op, extend(op, p))
@@ -167,14 +181,25 @@ def matvec(system: ExactSystem, y):
     return jnp.where(system.unknown, ap / system.sqrt_diag, y)
 
 
+def scaled(system: ExactSystem, apply_fn):
+    """y ↦ D^{-1/2} (apply_fn(D^{-1/2} y)) on the unknown rows, y on the others, for an operator p ↦ A p."""
+
+    def mv(y):
+        ap = apply_fn(jnp.where(system.unknown, y / system.sqrt_diag, 0.0))
+        return jnp.where(system.unknown, ap / system.sqrt_diag, y)
+
+    return mv
+
+
 def pressure(system: ExactSystem, y):
     """p = y / √D on the unknown rows, 0 elsewhere."""
     return jnp.where(system.unknown, y / system.sqrt_diag, 0.0)
 
 
-def acceleration(op: ExactOperator, p):
-    """W M G E p = the pressure acceleration of the projection, u^{k+1} = u* − Δt · this (0 where W = 0)."""
-    return op.w * gradient(op, extend(op, p))
+def acceleration(op: ExactOperator, p, difference: bool = False):
+    """W M G E p (or W M G_d E p) = the pressure acceleration of the projection, u^{k+1} = u* − Δt · this (0 where
+    W = 0)."""
+    return op.w * (gradient_difference if difference else gradient)(op, extend(op, p))
 
 
 def preconditioner(system: ExactSystem, laplacian_system, j, opts, cell_xy=None, grid_shape=None):
@@ -195,11 +220,17 @@ def preconditioner(system: ExactSystem, laplacian_system, j, opts, cell_xy=None,
     return lambda r: s * inner(s * r)
 
 
-def solve(system: ExactSystem, p_guess, opts, precond=None):
+def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None):
     """Solve Â y = b̂ by CG (warm-started from ``p_guess``) inside ``lax.custom_linear_solve`` (Â is symmetric, so
-    the adjoint solve reuses the forward matvec); returns a ``jcmps.ppe.PPESolution``."""
+    the adjoint solve reuses the forward matvec); with ``apply_fn`` (p ↦ A p, any operator: ``"exact_difference"``)
+    by GMRES, with an adjoint GMRES solve on the transposed matvec. Returns a ``jcmps.ppe.PPESolution``."""
+    import dataclasses
+
     from . import ppe
 
+    if apply_fn is not None:
+        opts = dataclasses.replace(opts, method="gmres")
+        precond = None
     mv = lambda y: matvec(system, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
@@ -211,8 +242,11 @@ def solve(system: ExactSystem, p_guess, opts, precond=None):
     def adjoint(mv_, b):
         return ppe._solve_with(opts, mv_, b, jnp.zeros_like(b), precond)
 
-    y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, symmetric=opts.method == "cg",
-                                           has_aux=True)
+    if apply_fn is not None:
+        y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, has_aux=True)
+    else:
+        y, iters = jax.lax.custom_linear_solve(mv, system.rhs, forward, adjoint, symmetric=opts.method == "cg",
+                                               has_aux=True)
     y = ppe.checkpoint_name(y, ppe.SOLUTION_NAME)
     bmax = jax.lax.stop_gradient(jnp.max(jnp.abs(system.rhs)))
     bmax = jnp.where(bmax > 0, bmax, 1.0)

@@ -275,7 +275,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                             sch.surface_count * model.count_n)
         surface = surface | (member & ~gas & few)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
-    exact = sch.projection == "exact"
+    exact = sch.projection in ("exact", "exact_difference")
+    difference = sch.projection == "exact_difference"
     if exact:
         # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
         phase_rows = sch.multiphase and sch.source == "hs" and sch.interface_source == "phase"
@@ -334,7 +335,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                                       jax.lax.stop_gradient(rho), jax.lax.stop_gradient(kappa),
                                       jnp.zeros_like(source), state.p, dt)
         precond = proj.preconditioner(system, lap_system, pairs.j, model.solver, nl.cell_xy, model.grid.shape)
-        sol = proj.solve(system, state.p, model.solver, precond)
+        if difference:
+            kdt = system.kappa_dt2
+            sol = proj.solve(system, state.p, model.solver, None, lambda pp: proj.apply_difference(exact_op, pp, kdt))
+        else:
+            sol = proj.solve(system, state.p, model.solver, precond)
     else:
         system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
                               sch.closed_compatibility)
@@ -351,7 +356,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc and not exact else None
     if exact:
         # G = −M⁻¹ D^T on the PPE's own pressure (dummy particles carry none: they have no row of D)
-        accel = proj.acceleration(exact_op, p)
+        accel = proj.acceleration(exact_op, p, difference)
     elif sch.multiphase:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
