@@ -231,7 +231,9 @@ def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None):
     if apply_fn is not None:
         opts = dataclasses.replace(opts, method="gmres")
         precond = None
-    mv = lambda y: matvec(system, y)  # noqa: E731
+        mv = scaled(system, apply_fn)
+    else:
+        mv = lambda y: matvec(system, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
     atol = ppe.tolerance(system, opts)

@@ -121,12 +121,13 @@ def test_operator_is_symmetric_positive_definite(carriers):
     assert np.linalg.eigvalsh(0.5 * (a0 + a0.T)).min() > 0
 
 
-@pytest.mark.parametrize("carriers", [False, True])
-def test_projected_velocity_meets_the_divergence_target(carriers):
+@pytest.mark.parametrize("carriers,difference", [(False, False), (True, False), (True, True)])
+def test_projected_velocity_meets_the_divergence_target(carriers, difference):
     """u^{k+1} = u* − Δt W M G E p with p from the CG solve: κ(p − p^k)/Δt + E^T(D u^{k+1} − X) = 0 (X a random
     ECS-like term; E^T adds a dummy's row to its wall's, the identity without carriers) at every unknown row, to the
-    solver tolerance. With G replaced by the form of the other mask (not −D^T) the same solve leaves an O(1)
-    divergence error."""
+    solver tolerance; with ``difference`` the projection uses the difference form G_d and the PPE its operator
+    (GMRES). With G replaced by the form of the other mask (not −D^T) the same solve leaves an O(1) divergence
+    error."""
     _, pairs, c = _cloud(seed=5)
     op = _operator(pairs, c, carriers=carriers)
     n = c["rho"].shape[0]
@@ -138,14 +139,18 @@ def test_projected_velocity_meets_the_divergence_target(carriers):
     source = -proj.divergence(op, u_star) + extra
     system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], source, p_old, dt)
     opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none")
-    sol = proj.solve(system, jnp.zeros(n), opts)
+    kdt = system.kappa_dt2
+    apply_fn = (lambda pp: proj.apply_difference(op, pp, kdt)) if difference else None
+    sol = proj.solve(system, jnp.zeros(n), opts, None, apply_fn)
     assert bool(sol.converged)
     p = sol.p
-    u_new = u_star - dt * proj.acceleration(op, p)
+    u_new = u_star - dt * proj.acceleration(op, p, difference)
     res = c["kappa"] * (p - p_old) / dt + proj.gather_rows(op, proj.divergence(op, u_new) - extra)
     scale = float(jnp.max(jnp.abs(source)))
     unk = np.asarray(system.unknown)
     assert np.max(np.abs(np.asarray(res)[unk])) < 1e-9 * scale
+    if difference:
+        return
     # a gradient that is not −M⁻¹D^T (the reverse mask dropped) does not project onto the target
     wrong = op._replace(rx=op.cx, ry=op.cy)
     u_bad = u_star - dt * proj.acceleration(wrong, p)
