@@ -277,14 +277,15 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
     exact = sch.projection in ("exact", "exact_difference")
     difference = sch.projection == "exact_difference"
-    if exact:
+    exact_mps = sch.projection == "exact_mps"
+    if exact or exact_mps:
         # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
         phase_rows = sch.multiphase and sch.source == "hs" and sch.interface_source == "phase"
         fwd, rev = proj.pair_masks(pairs, model.re_ppe, active, gas if phase_rows else None,
                                    (fluid & ~gas) if phase_rows else None)
         volume = model.hs_scale / hs_lattice_scale(sch.re_ppe)
         carrier = None
-        if sch.projection_dummies == "anchor":
+        if exact and sch.projection_dummies == "anchor":
             carrier = jnp.where(kind == DUMMY, state.anchor, jnp.arange(kind.shape[0], dtype=state.anchor.dtype))
         exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid,
                               carrier)
@@ -298,7 +299,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
             dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
             n_src = n_ppe
-        if exact:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
+        if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
             dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
@@ -317,7 +318,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
             pairs, model.re_ppe, member
         )
-    if exact:
+    if exact or exact_mps:
         if sch.closed_compatibility:
             source = ppe.closed_domain_compatibility(source, kappa, member & ~surface, member & surface)
         if exact_op.carrier is not None:  # a dummy row enters its wall row with its HS divergence only
@@ -335,7 +336,27 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                                       jax.lax.stop_gradient(rho), jax.lax.stop_gradient(kappa),
                                       jnp.zeros_like(source), state.p, dt)
         precond = proj.preconditioner(system, lap_system, pairs.j, model.solver, nl.cell_xy, model.grid.shape)
-        if difference:
+        if exact_mps:
+            # A p = κ p/Δt² − D(⟨(1/ρ)∇(E p)⟩) with the scheme's GC difference gradient (pair density); the known
+            # hydrostatic part of the dummies' pressure goes to the right-hand side
+            mps_corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
+            rho_all = jnp.where(kind == DUMMY, rho[state.anchor], rho)
+            inv_pair = 2.0 / (rho_all[:, None] + rho_all[pairs.j]) if sch.multiphase else None
+
+            def mps_accel(phi):
+                g = ops.gradient(phi, pairs, model.re_n, model.n0_n, "difference", active, mps_corr, inv_pair)
+                return jnp.where(fluid, g if sch.multiphase else g / rho, 0.0)
+
+            hydro = jnp.where(kind == DUMMY, rho[state.anchor] * (phys.gravity @ (pos_star - pos_star[:, state.anchor])),
+                              0.0)
+            accel_hydro = mps_accel(hydro)
+            on_anchor = lambda pp: jnp.where(kind == DUMMY, pp[state.anchor], pp)  # noqa: E731
+            system = system._replace(rhs=jnp.where(system.unknown, system.rhs
+                                                   + proj.divergence(exact_op, accel_hydro) / system.sqrt_diag, 0.0))
+            kdt = system.kappa_dt2
+            sol = proj.solve(system, state.p, model.solver, None,
+                             lambda pp: kdt * pp - proj.divergence(exact_op, mps_accel(on_anchor(pp))))
+        elif difference:
             kdt = system.kappa_dt2
             sol = proj.solve(system, state.p, model.solver, None, lambda pp: proj.apply_difference(exact_op, pp, kdt))
         else:
@@ -357,6 +378,9 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     if exact:
         # G = −M⁻¹ D^T on the PPE's own pressure (dummy particles carry none: they have no row of D)
         accel = proj.acceleration(exact_op, p, difference)
+    elif exact_mps:
+        # the scheme's difference gradient on the pressure that meets D u^{k+1} = target (offset left out: linear)
+        accel = mps_accel(on_anchor(p)) + accel_hydro
     elif sch.multiphase:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
