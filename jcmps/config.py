@@ -118,6 +118,25 @@ class Scheme:
             (Dn/Dt) runs over its non-gas neighbours only (liquid, wall, dummy) and its n (for ECS) counts each gas
             neighbour by its volume, w_ij n0/n_j; gas and wall rows keep every neighbour. Both are zero at a flat
             interface at rest on the lattice.
+        projection: ``"mps"`` (the default: HL Laplacian in the PPE, the gradient of ``gradient``/``gc`` in the
+            projection) or ``"exact"``: the PPE operator is D W D^T built from the source's own HS divergence D and
+            the projection uses its adjoint G = −M⁻¹ D^T (a symmetric pair form, no GC), so that the projected
+            velocity meets the source's divergence target to the solver tolerance (``jcmps.projection``).
+            ``"exact_difference"``: the same D and target, projected with the difference form G_d (zero for a
+            uniform pressure on any stencil, not −D^T): D u^{k+1} meets the target too, but the PPE is not
+            symmetric and is solved by GMRES. ``"exact_mps"``: the same D and target with the scheme's own
+            projection gradient (GC difference form with the pair density, dummies extrapolated hydrostatically;
+            the standard form's nonlinear offset left out): A = κ/Δt² − D(ρ⁻¹G_mps), by GMRES. Measured unstable
+            (the piston's speed grows ×3–10 per step from step 3): kept to show that an exact divergence with a
+            gradient that is not −D^T is an oblique projection, which can add kinetic energy.
+        projection_wall_kappa: with ``projection = "exact"``, wall rows take the compressibility of the fluid in
+            their kernel, κ_w = (1/n0) Σ_{j fluid} w_ij κ_j (``jcmps.projection.wall_compressibility``), instead of
+            κ = 0: the exact wall row constrains the divergence of the fluid within re_ppe of the wall, which
+            is as compressible as that fluid.
+        projection_dummies: with ``projection = "exact"``: ``"anchor"`` (the default) — a dummy particle carries
+            its wall particle's pressure in G and its divergence row is added to that wall row's (A = E^T D W D^T E,
+            E the copy to dummies), so that a uniform pressure exerts no force next to a wall; ``"none"``: dummy
+            particles carry no pressure and have no row.
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
     """
@@ -158,6 +177,9 @@ class Scheme:
     adaptive_dt: float = 0.0
     adaptive_dt_min: float = 0.01
     interface_source: Literal["all", "phase"] = "all"
+    projection: Literal["mps", "exact", "exact_difference", "exact_mps"] = "mps"
+    projection_wall_kappa: bool = False
+    projection_dummies: Literal["anchor", "none"] = "anchor"
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -168,6 +190,8 @@ class Scheme:
         _check_choice("scheme.gradient_offset", self.gradient_offset, ("fluid", "liquid"))
         _check_choice("scheme.mixture_kappa_rows", self.mixture_kappa_rows, ("fluid", "liquid"))
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
+        _check_choice("scheme.projection", self.projection, ("mps", "exact", "exact_difference", "exact_mps"))
+        _check_choice("scheme.projection_dummies", self.projection_dummies, ("anchor", "none"))
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
         _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)

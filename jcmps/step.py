@@ -34,7 +34,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import multiphase as mp, neighbors, operators as ops, ppe
+from . import multiphase as mp, neighbors, operators as ops, ppe, projection as proj
 from .bodies import BodyMotion
 from .config import Scheme, SolverOptions
 from .kernels import hl_lattice_scale, hs_lattice_scale, lattice_constants
@@ -188,6 +188,14 @@ def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
 
 
+def _needs_preconditioner(opts: SolverOptions) -> bool:
+    """Whether the exact PPE is preconditioned by the MPS-Laplacian multigrid: only when ``solver.preconditioner``
+    names ``"multigrid"``. ``"auto"`` runs plain CG on the unit-diagonal system: the Laplacian multigrid is not
+    spectrally close to D W D^T (whose odd–even modes it does not see) and took 4 times as many iterations on the
+    piston at l0 = 1.25 mm (1723 against 424 at the first step)."""
+    return opts.method == "cg" and opts.preconditioner == "multigrid"
+
+
 def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
     """Rows that the count rule of the free-surface test (``scheme.surface_count``) takes as free surface.
 
@@ -267,6 +275,20 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                             sch.surface_count * model.count_n)
         surface = surface | (member & ~gas & few)
     n_ppe = ops.number_density(pairs, model.re_ppe, active)
+    exact = sch.projection in ("exact", "exact_difference")
+    difference = sch.projection == "exact_difference"
+    exact_mps = sch.projection == "exact_mps"
+    if exact or exact_mps:
+        # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
+        phase_rows = sch.multiphase and sch.source == "hs" and sch.interface_source == "phase"
+        fwd, rev = proj.pair_masks(pairs, model.re_ppe, active, gas if phase_rows else None,
+                                   (fluid & ~gas) if phase_rows else None)
+        volume = model.hs_scale / hs_lattice_scale(sch.re_ppe)
+        carrier = None
+        if exact and sch.projection_dummies == "anchor":
+            carrier = jnp.where(kind == DUMMY, state.anchor, jnp.arange(kind.shape[0], dtype=state.anchor.dtype))
+        exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid,
+                              carrier)
     if sch.source == "hs":
         if sch.multiphase and sch.interface_source == "phase":
             # liquid rows measure the liquid's compression, not the gas's beside it (mp.phase_source_terms)
@@ -277,6 +299,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
             dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
             n_src = n_ppe
+        if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
+            dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
@@ -294,10 +318,54 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
             pairs, model.re_ppe, member
         )
-    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
-                          sch.closed_compatibility)
-    # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
-    sol = ppe.solve(system, pairs.j, state.p, model.solver, nl.cell_xy, model.grid.shape)
+    if exact or exact_mps:
+        if sch.closed_compatibility:
+            source = ppe.closed_domain_compatibility(source, kappa, member & ~surface, member & surface)
+        if exact_op.carrier is not None:  # a dummy row enters its wall row with its HS divergence only
+            hs_part = model.hs_scale * dndt_star / model.n0_ppe if sch.source == "hs" else 0.0
+            source = jnp.where(kind == DUMMY, hs_part, source)
+        if sch.projection_wall_kappa:
+            kw = proj.wall_compressibility(pairs, model.re_ppe, model.n0_ppe, kappa0, fluid)
+            kw = proj.gather_rows(exact_op, jnp.where(solid, kw, 0.0))
+            kappa = jnp.where(kind == WALL, kw, kappa)
+        system = proj.assemble(exact_op, member, surface, kappa, source, state.p, dt)
+        lap_system = None
+        if _needs_preconditioner(model.solver):
+            # the MPS-Laplacian system (spectrally close) preconditions the exact operator
+            lap_system = ppe.assemble(jax.lax.stop_gradient(lap_w), pairs.j, member, surface,
+                                      jax.lax.stop_gradient(rho), jax.lax.stop_gradient(kappa),
+                                      jnp.zeros_like(source), state.p, dt)
+        precond = proj.preconditioner(system, lap_system, pairs.j, model.solver, nl.cell_xy, model.grid.shape)
+        if exact_mps:
+            # A p = κ p/Δt² − D(⟨(1/ρ)∇(E p)⟩) with the scheme's GC difference gradient (pair density); the known
+            # hydrostatic part of the dummies' pressure goes to the right-hand side
+            mps_corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
+            rho_all = jnp.where(kind == DUMMY, rho[state.anchor], rho)
+            inv_pair = 2.0 / (rho_all[:, None] + rho_all[pairs.j]) if sch.multiphase else None
+
+            def mps_accel(phi):
+                g = ops.gradient(phi, pairs, model.re_n, model.n0_n, "difference", active, mps_corr, inv_pair)
+                return jnp.where(fluid, g if sch.multiphase else g / rho, 0.0)
+
+            hydro = jnp.where(kind == DUMMY, rho[state.anchor] * (phys.gravity @ (pos_star - pos_star[:, state.anchor])),
+                              0.0)
+            accel_hydro = mps_accel(hydro)
+            on_anchor = lambda pp: jnp.where(kind == DUMMY, pp[state.anchor], pp)  # noqa: E731
+            system = system._replace(rhs=jnp.where(system.unknown, system.rhs
+                                                   + proj.divergence(exact_op, accel_hydro) / system.sqrt_diag, 0.0))
+            kdt = system.kappa_dt2
+            sol = proj.solve(system, state.p, model.solver, None,
+                             lambda pp: kdt * pp - proj.divergence(exact_op, mps_accel(on_anchor(pp))))
+        elif difference:
+            kdt = system.kappa_dt2
+            sol = proj.solve(system, state.p, model.solver, None, lambda pp: proj.apply_difference(exact_op, pp, kdt))
+        else:
+            sol = proj.solve(system, state.p, model.solver, precond)
+    else:
+        system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
+                              sch.closed_compatibility)
+        # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
+        sol = ppe.solve(system, pairs.j, state.p, model.solver, nl.cell_xy, model.grid.shape)
     p = jnp.maximum(sol.p, 0.0) if sch.clip_negative_pressure else sol.p
 
     # 6. projection
@@ -306,8 +374,14 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     p_ext = jnp.where(
         dummy, p[anchor] + rho[anchor] * (phys.gravity @ (pos_star - pos_star[:, anchor])), p
     )
-    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
-    if sch.multiphase:
+    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc and not exact else None
+    if exact:
+        # G = −M⁻¹ D^T on the PPE's own pressure (dummy particles carry none: they have no row of D)
+        accel = proj.acceleration(exact_op, p, difference)
+    elif exact_mps:
+        # the scheme's difference gradient on the pressure that meets D u^{k+1} = target (offset left out: linear)
+        accel = mps_accel(on_anchor(p)) + accel_hydro
+    elif sch.multiphase:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
         pair_inv_rho = 2.0 / (rho_all[:, None] + rho_all[pairs.j])
