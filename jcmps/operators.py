@@ -4,6 +4,12 @@ Notation: r_ij = r_j − r_i, r = |r_ij|, φ_ij = φ_j − φ_i, d = 2, w = re/r
 Every operator takes ``Pairs`` (the neighbour geometry of one step) and a radius ``re`` in metres; neighbours
 beyond ``re`` are masked out, so one list built at the largest radius serves all operators. ``include`` masks
 select which neighbour kinds a sum runs over (e.g. the PPE Laplacian skips dummy particles).
+
+``Pairs`` may cover every particle (row k is particle k) or a block of rows (``Pairs.i`` names the particle of each
+row). Per-particle arguments (φ, masks, C_i) are always whole (N,) arrays; results are per row. ``map_rows``
+evaluates a function of the pairs block by block: on CPU, XLA writes every (N, K) intermediate of a whole-array
+pair sum to memory (it does not fuse an elementwise producer into a row reduction), so a step with ~40 such passes
+is bound by memory traffic; on blocks of a few thousand rows the intermediates stay in cache.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ class Pairs(NamedTuple):
         valid: (N, K) the entry is a real neighbour.
         dx, dy: (N, K) components of r_ij = r_j − r_i.
         r: (N, K) |r_ij|, 1 where invalid (so 1/r is finite and gradients stay finite).
+        i: (N,) the particle of each row, or None when row k is particle k (the whole list).
     """
 
     j: jax.Array
@@ -33,20 +40,47 @@ class Pairs(NamedTuple):
     dx: jax.Array
     dy: jax.Array
     r: jax.Array
+    i: jax.Array | None = None
 
 
-def pair_geometry(pos, idx) -> Pairs:
-    """Differentiable pair geometry from positions (2, N) and the neighbour indices (N, K) with sentinel N."""
+def rows(pairs: Pairs, phi):
+    """φ_i of every row of ``pairs``: ``phi`` itself for the whole list, ``phi[pairs.i]`` for a block of rows."""
+    return phi if pairs.i is None else phi[pairs.i]
+
+
+def pair_geometry(pos, idx, i=None) -> Pairs:
+    """Differentiable pair geometry from positions (2, N) and neighbour indices with sentinel N: ``idx`` is the
+    whole (N, K) list, or the rows of particles ``i`` (B,) of it."""
     n = pos.shape[1]
     valid = idx < n
     j = jnp.where(valid, idx, 0)
-    dx = jnp.where(valid, pos[0][j] - pos[0][:, None], 0.0)
-    dy = jnp.where(valid, pos[1][j] - pos[1][:, None], 0.0)
+    xi, yi = (pos[0], pos[1]) if i is None else (pos[0][i], pos[1][i])
+    dx = jnp.where(valid, pos[0][j] - xi[:, None], 0.0)
+    dy = jnp.where(valid, pos[1][j] - yi[:, None], 0.0)
     r2 = dx * dx + dy * dy
     # Double `where`: the sqrt never sees 0, so d r / d pos is finite on padded entries.
     safe = valid & (r2 > 0)
     r = jnp.where(safe, jnp.sqrt(jnp.where(safe, r2, 1.0)), 1.0)
-    return Pairs(j=j, valid=safe, dx=dx, dy=dy, r=r)
+    return Pairs(j=j, valid=safe, dx=dx, dy=dy, r=r, i=i)
+
+
+ROW_BLOCK = 2048  # rows per block of ``map_rows``
+
+
+def map_rows(fn, pos, idx, block: int = ROW_BLOCK):
+    """``fn(pairs)`` evaluated on blocks of ``block`` rows of the neighbour list and joined: the same values as
+    ``fn(pair_geometry(pos, idx))`` for a ``fn`` whose results are per row (leading axis N), up to rounding.
+
+    ``fn`` returns a pytree of arrays whose leading axis is the block's rows. The list is padded to whole blocks
+    with sentinel rows (of particle N − 1, no neighbours), whose results are dropped.
+    """
+    n, k = idx.shape
+    b = min(block, n)
+    nb = -(-n // b)
+    idx_p = jnp.pad(idx, ((0, nb * b - n), (0, 0)), constant_values=n).reshape(nb, b, k)
+    rows_p = jnp.minimum(jnp.arange(nb * b, dtype=idx.dtype), n - 1).reshape(nb, b)
+    out = jax.lax.map(lambda a: fn(pair_geometry(pos, a[1], a[0])), (rows_p, idx_p))
+    return jax.tree.map(lambda x: x.reshape((nb * b,) + x.shape[2:])[:n], out)
 
 
 def within(pairs: Pairs, re: float, include=None):
@@ -78,8 +112,8 @@ def dndt_hs(pairs: Pairs, vel, re: float, include=None, pair_mask=None):
     The sum runs over ``within(pairs, re, include)``, or over ``pair_mask`` (N, K) where a row's neighbours depend
     on the row (``jcmps.multiphase.phase_source_terms``)."""
     m = within(pairs, re, include) if pair_mask is None else pair_mask
-    du = jnp.where(m, vel[0][pairs.j] - vel[0][:, None], 0.0)
-    dv = jnp.where(m, vel[1][pairs.j] - vel[1][:, None], 0.0)
+    du = jnp.where(m, vel[0][pairs.j] - rows(pairs, vel[0])[:, None], 0.0)
+    dv = jnp.where(m, vel[1][pairs.j] - rows(pairs, vel[1])[:, None], 0.0)
     rdotu = pairs.dx * du + pairs.dy * dv
     return -jnp.sum(jnp.where(m, re / pairs.r**3 * rdotu, 0.0), axis=1)
 
@@ -87,7 +121,7 @@ def dndt_hs(pairs: Pairs, vel, re: float, include=None, pair_mask=None):
 def laplacian_standard(phi, pairs: Pairs, re: float, n0: float, lam: float, include=None):
     """⟨∇²φ⟩_i = (2d / (λ n0)) Σ_j φ_ij w_ij  (λ in m²)."""
     w = pair_weights(pairs, re, include)
-    return (2 * DIM / (lam * n0)) * jnp.sum(w * (phi[pairs.j] - phi[:, None]), axis=1)
+    return (2 * DIM / (lam * n0)) * jnp.sum(w * (phi[pairs.j] - rows(pairs, phi)[:, None]), axis=1)
 
 
 def hl_weights(pairs: Pairs, re: float, n0: float, scale: float, include=None):
@@ -99,7 +133,7 @@ def hl_weights(pairs: Pairs, re: float, n0: float, scale: float, include=None):
 def laplacian_hl(phi, pairs: Pairs, re: float, n0: float, scale: float = 1.0, include=None):
     """⟨∇²φ⟩_i = (s / n0) Σ_j φ_ij (5 − d) re / r_ij³ (Khayyer & Gotoh 2010; s = 1 is the published form)."""
     a = hl_weights(pairs, re, n0, scale, include)
-    return jnp.sum(a * (phi[pairs.j] - phi[:, None]), axis=1)
+    return jnp.sum(a * (phi[pairs.j] - rows(pairs, phi)[:, None]), axis=1)
 
 
 def gc_matrix(pairs: Pairs, re: float, n0: float, include=None, det_min: float = 0.3):
@@ -126,7 +160,7 @@ def gc_matrix(pairs: Pairs, re: float, n0: float, include=None, det_min: float =
 def neighborhood_min(phi, pairs: Pairs, re: float, include=None):
     """φ̂_i = min(φ_i, min_j φ_j) over the neighbours within ``re``."""
     m = within(pairs, re, include)
-    return jnp.minimum(phi, jnp.min(jnp.where(m, phi[pairs.j], jnp.inf), axis=1))
+    return jnp.minimum(rows(pairs, phi), jnp.min(jnp.where(m, phi[pairs.j], jnp.inf), axis=1))
 
 
 def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", include=None, corr=None,
@@ -144,22 +178,25 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
     particle of a linear field, so Σ_j Φ_ij r_ij w_ij / r² vanishes on any symmetric stencil: this form returns a
     zero gradient for a hydrostatic pressure (tests/test_operators.py shows it). It is kept only to make that
     visible; ``"symmetric"`` is the momentum-conserving form jcmps uses.
-    Returns (2, N).
+    Returns (2, N) (N: the rows of ``pairs``); ``corr`` is per particle, (N, 2, 2) over all particles.
     """
     m = within(pairs, re, include)
     phij = phi[pairs.j]
+    phii = rows(pairs, phi)
     if form == "difference":
-        big = phij - phi[:, None]
+        big = phij - phii[:, None]
     elif form == "symmetric":
-        big = phij + phi[:, None]
+        big = phij + phii[:, None]
     else:
         hat = neighborhood_min(phi, pairs, re, include)
         if form == "standard":
             big = phij - hat[:, None]
         elif form == "cmps":
-            big = (phi[:, None] + phij) - (hat[:, None] + hat[pairs.j])
+            if pairs.i is not None:
+                raise ValueError('gradient form "cmps" needs the whole pair list (it reads φ̂ of the neighbours)')
+            big = (phii[:, None] + phij) - (hat[:, None] + hat[pairs.j])
         elif form == "offset":
-            big = jnp.broadcast_to((phi - hat)[:, None], phij.shape)
+            big = jnp.broadcast_to((phii - hat)[:, None], phij.shape)
         else:
             raise ValueError(f"unknown gradient form {form!r}")
     w = jnp.where(m, weight(pairs.r, re), 0.0)
@@ -170,6 +207,7 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
     gy = jnp.sum(f * pairs.dy, axis=1) / n0
     if corr is None:
         return jnp.stack([DIM * gx, DIM * gy])
+    corr = rows(pairs, corr)
     return jnp.stack(
         [corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy]
     )

@@ -176,16 +176,19 @@ def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     """Pairwise collision: for approaching pairs with r < distance, particle i takes the share
     (1 + e) m_j/(m_i + m_j) of the normal approach speed (one half for equal masses, almost none for a liquid
     particle struck by a gas particle), or (1 + e) of it against a wall/dummy (infinite mass). ``mass`` is any
-    per-particle quantity proportional to the mass (ρ0: equal volumes). All pairs act at once (gather only)."""
-    m = pairs.valid & (pairs.r < distance) & fluid[:, None] & (fluid | solid)[pairs.j]
+    per-particle quantity proportional to the mass (ρ0: equal volumes). All pairs act at once (gather only).
+    Returns the velocity after the impulses, (2, rows of ``pairs``)."""
+    m = pairs.valid & (pairs.r < distance) & ops.rows(pairs, fluid)[:, None] & (fluid | solid)[pairs.j]
     ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
-    du = vel[0][pairs.j] - vel[0][:, None]
-    dv = vel[1][pairs.j] - vel[1][:, None]
+    ui, vi = ops.rows(pairs, vel[0]), ops.rows(pairs, vel[1])
+    du = vel[0][pairs.j] - ui[:, None]
+    dv = vel[1][pairs.j] - vi[:, None]
     approach = du * ex + dv * ey  # < 0 when approaching
     mj = mass[pairs.j]
-    share = jnp.where(solid[pairs.j], 1.0 + restitution, (1.0 + restitution) * mj / (mass[:, None] + mj))
+    share = jnp.where(solid[pairs.j], 1.0 + restitution,
+                      (1.0 + restitution) * mj / (ops.rows(pairs, mass)[:, None] + mj))
     imp = jnp.where(m & (approach < 0), share * approach, 0.0)
-    return vel + jnp.stack([jnp.sum(imp * ex, axis=1), jnp.sum(imp * ey, axis=1)])
+    return jnp.stack([ui + jnp.sum(imp * ex, axis=1), vi + jnp.sum(imp * ey, axis=1)])
 
 
 def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
@@ -193,12 +196,46 @@ def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
 
     few_i = (#{j active : r_ij < re} < limit) and (no gas neighbour within re). A row with a gas neighbour borders
     gas, not void: its PPE row couples to the gas rows, and an expanded gas thins the count without leaving a void.
-    ``gas`` = None (single phase) drops the second condition.
+    ``gas`` = None (single phase) drops the second condition; ``active`` = None counts every listed neighbour.
     """
     few = ops.neighbor_count(pairs, re, active) < limit
     if gas is not None:
         few = few & (ops.neighbor_count(pairs, re, gas) == 0)
     return few
+
+
+def geometry_terms(pairs: ops.Pairs, vel, model: Model, member, gas) -> dict[str, jax.Array]:
+    """The per-row sums of the step that need only the predicted geometry and u^k, in one pass over the pairs:
+
+    ``lap_u`` (rows, 2) ⟨∇²u^k⟩ (standard Laplacian, re_ppe, fluid and wall neighbours); ``n_small`` n_i at re_n
+    and ``n_ppe`` at re_ppe (active neighbours); ``lap_w`` (rows, K) the PPE Laplacian weights L_ij (fluid and
+    wall neighbours); where the scheme uses them: ``asym`` the free-surface asymmetry, ``few`` the count rule
+    (``fragment_rows``), ``dndt_now`` (Dn/Dt)[u^k] for ECS, ``corr`` the GC matrix C_i (rows, 2, 2).
+
+    The list holds active particles only (``neighbors.build``), so the sums over active neighbours need no mask.
+    """
+    sch = model.scheme
+    lam = model.lam_ppe * model.l0**2
+    out = {
+        "lap_u": jnp.stack([ops.laplacian_standard(vel[c], pairs, model.re_ppe, model.n0_ppe, lam, member)
+                            for c in range(2)], axis=1),
+        "n_small": ops.number_density(pairs, model.re_n, None),
+        "n_ppe": ops.number_density(pairs, model.re_ppe, None),
+    }
+    if sch.laplacian == "hl":
+        out["lap_w"] = ops.hl_weights(pairs, model.re_ppe, model.n0_ppe, model.hl_scale, member)
+    else:
+        out["lap_w"] = (2 * ops.DIM / (lam * model.n0_ppe)) * ops.pair_weights(pairs, model.re_ppe, member)
+    if not (sch.multiphase and sch.surface_gas_volume):
+        out["asym"] = ops.asymmetry(pairs, model.re_n, model.n0_n, None)
+    if sch.surface_count > 0:
+        out["few"] = fragment_rows(pairs, model.re_n, None, gas if sch.multiphase else None,
+                                   sch.surface_count * model.count_n)
+    if sch.source == "hs" and sch.ecs and not (sch.multiphase and sch.interface_source == "phase"):
+        out["dndt_now"] = ops.dndt_hs(pairs, vel, model.re_ppe, None)
+    if sch.gc:
+        out["corr"] = ops.gc_matrix(pairs, model.re_n, model.n0_n, None, sch.gc_det_min)[0]
+    return out
 
 
 def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
@@ -219,21 +256,21 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     vel_pred = jnp.where(fluid, vel + dt * phys.gravity[:, None], vel)
     pos_star = pos + dt * vel_pred
     nl = neighbors.build(pos_star, active, model.grid, model.re_max)
+    # the pair sums of the step run block by block over the list (ops.map_rows); the whole-list geometry serves
+    # the multiphase and optional terms only (unused, XLA drops it)
     pairs = ops.pair_geometry(pos_star, nl.idx)
+    gas = fluid & jnp.isin(phase, jnp.array(model.gas_phases, dtype=jnp.int32)) if sch.multiphase \
+        else jnp.zeros_like(fluid)
+    geo = ops.map_rows(lambda pb: geometry_terms(pb, vel, model, member, gas), pos_star, nl.idx)
 
     # 3. viscosity (standard Laplacian over fluid and wall neighbours: no-slip walls)
     nu = phys.nu[phase]
-    lap_u = jnp.stack(
-        [ops.laplacian_standard(vel[c], pairs, model.re_ppe, model.n0_ppe, model.lam_ppe * model.l0**2, member)
-         for c in range(2)]
-    )
-    vel_star = jnp.where(fluid, vel_pred + dt * nu * lap_u, vel_pred)
+    vel_star = jnp.where(fluid, vel_pred + dt * nu * geo["lap_u"].T, vel_pred)
 
     # densities: reference ρ0, or the FDS-smoothed ρ̃ and neighbour-averaged wall densities (multiphase)
     rho0 = phys.rho[phase]
     kappa0 = 1.0 / (rho0 * phys.cs[phase] ** 2)
     if sch.multiphase:
-        gas = fluid & jnp.isin(phase, jnp.array(model.gas_phases, dtype=jnp.int32))
         rho_fluid = mp.smoothed_density(pairs, rho0, fluid, model.re_n) if sch.fds else rho0
         rho_wall = mp.wall_density(pairs, rho0, fluid, model.re_n, rho0)
         rho = jnp.where(fluid, rho_fluid, rho_wall)
@@ -245,28 +282,25 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             kappa_fluid = kappa0
         kappa = jnp.where(fluid, kappa_fluid, 0.0)
     else:
-        gas = jnp.zeros_like(fluid)
         rho = rho0
         kappa = jnp.where(member, kappa0, 0.0)
 
     # 4. free surface (against void: an expanded gas is not a free surface) and source
-    n_small = ops.number_density(pairs, model.re_n, active)
+    n_small = geo["n_small"]
     if sch.multiphase and sch.surface_gas_volume:
         # an expanded gas neighbour stands for its larger volume, not for void (mp.volume_weighted_surface_terms)
         n_test, asym = mp.volume_weighted_surface_terms(pairs, model.re_n, model.n0_n, active, gas, n_small,
                                                         1.0 / sch.surface_beta_gas)
     else:
-        n_test, asym = n_small, ops.asymmetry(pairs, model.re_n, model.n0_n, active)
+        n_test, asym = n_small, geo["asym"]
     lopsided = asym > sch.surface_asymmetry
     sparse = n_small < jnp.where(gas, sch.surface_beta_gas, sch.surface_beta_low) * model.n0_n
     surface = member & (n_test < sch.surface_beta * model.n0_n) & (lopsided | sparse)
     if sch.surface_count > 0:
         # a liquid/wall particle with fewer neighbours than surface_count·N0 (default: fewer than on a flat free
         # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
-        few = fragment_rows(pairs, model.re_n, active, gas if sch.multiphase else None,
-                            sch.surface_count * model.count_n)
-        surface = surface | (member & ~gas & few)
-    n_ppe = ops.number_density(pairs, model.re_ppe, active)
+        surface = surface | (member & ~gas & geo["few"])
+    n_ppe = geo["n_ppe"]
     if sch.source == "hs":
         if sch.multiphase and sch.interface_source == "phase":
             # liquid rows measure the liquid's compression, not the gas's beside it (mp.phase_source_terms)
@@ -274,8 +308,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
                                                                model.re_ppe, model.n0_ppe, active, gas,
                                                                fluid & ~gas, n_ppe)
         else:
-            dndt_star = ops.dndt_hs(pairs, vel_star, model.re_ppe, active)
-            dndt_now = ops.dndt_hs(pairs, vel, model.re_ppe, active) if sch.ecs else None
+            dndt_star = ops.map_rows(lambda pb: ops.dndt_hs(pb, vel_star, model.re_ppe, None), pos_star, nl.idx)
+            dndt_now = geo["dndt_now"] if sch.ecs else None
             n_src = n_ppe
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
@@ -288,13 +322,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         source = ppe.source_standard(n_ppe, model.n0_ppe, dt, sch.relaxation)
 
     # 5. pressure Poisson equation
-    if sch.laplacian == "hl":
-        lap_w = ops.hl_weights(pairs, model.re_ppe, model.n0_ppe, model.hl_scale, member)
-    else:
-        lap_w = (2 * ops.DIM / (model.lam_ppe * model.l0**2 * model.n0_ppe)) * ops.pair_weights(
-            pairs, model.re_ppe, member
-        )
-    system = ppe.assemble(lap_w, pairs.j, member, surface, rho, kappa, source, state.p, dt,
+    system = ppe.assemble(geo["lap_w"], pairs.j, member, surface, rho, kappa, source, state.p, dt,
                           sch.closed_compatibility)
     # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
     sol = ppe.solve(system, pairs.j, state.p, model.solver, nl.cell_xy, model.grid.shape)
@@ -306,7 +334,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     p_ext = jnp.where(
         dummy, p[anchor] + rho[anchor] * (phys.gravity @ (pos_star - pos_star[:, anchor])), p
     )
-    corr = ops.gc_matrix(pairs, model.re_n, model.n0_n, active, sch.gc_det_min)[0] if sch.gc else None
+    corr = geo["corr"] if sch.gc else None
     if sch.multiphase:
         # ⟨(1/ρ)∇p⟩ with the pair density 2/(ρ̃_i + ρ̃_j) of the variable-density Laplacian
         rho_all = jnp.where(dummy, rho[anchor], rho)
@@ -322,16 +350,20 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         else:
             accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr, pair_inv_rho)
     else:
-        accel = ops.gradient(p_ext, pairs, model.re_n, model.n0_n, sch.gradient, active, corr) / rho
+        def grad_rows(pb):
+            return ops.gradient(p_ext, pb, model.re_n, model.n0_n, sch.gradient, None, corr).T
+
+        # the "cmps" form reads φ̂ of the neighbours: the whole list
+        grad = grad_rows(pairs) if sch.gradient == "cmps" else ops.map_rows(grad_rows, pos_star, nl.idx)
+        accel = grad.T / rho
     vel_new = jnp.where(fluid, vel_star - dt * accel, vel)
 
     # 7. collision
     if sch.collision:
-        vel_new = jnp.where(
-            fluid,
-            _collide(vel_new, pairs, fluid, solid, rho0, sch.collision_distance * model.l0, sch.restitution),
-            vel_new,
-        )
+        dist = sch.collision_distance * model.l0
+        collided = ops.map_rows(lambda pb: _collide(vel_new, pb, fluid, solid, rho0, dist, sch.restitution).T,
+                                pos_star, nl.idx)
+        vel_new = jnp.where(fluid, collided.T, vel_new)
 
     # rigid bodies: force at the new pressure, new body velocity, carried by the body's particles
     n_bodies = len(model.bodies)
