@@ -138,6 +138,43 @@ def column_runs(cell_count, shape):
     return pad[:, :-2] + pad[:, 1:-1] + pad[:, 2:]
 
 
+def kth_set_bit(x, q):
+    """Position (0-63) of the q-th set bit (from 0, counting from the least significant) of the uint64 ``x``,
+    for 0 ≤ q < popcount(x): the largest p with popcount(x mod 2^p) ≤ q, found by bisection on p."""
+    p = jnp.zeros(jnp.shape(q), jnp.uint64)
+    one = jnp.uint64(1)
+    for step in (32, 16, 8, 4, 2, 1):
+        mid = p + jnp.uint64(step)
+        below = jax.lax.population_count(x & ((one << mid) - one)).astype(jnp.int32)
+        p = jnp.where(below <= q, mid, p)
+    return p.astype(jnp.int32)
+
+
+def compact(ok, k: int):
+    """(at, count): the positions of the first ``k`` True entries of the (C,) bool ``ok`` in order (C where fewer),
+    and the number of True entries. Without a scatter and without a search over a prefix sum: ``ok`` is packed into
+    64-bit words, slot s falls in the word w where the inclusive count of set bits first exceeds s, and its position
+    in the word is the (s − count before w)-th set bit (``kth_set_bit``)."""
+    c = ok.shape[0]
+    n_words = -(-c // 64)
+    bits = jnp.pad(ok, (0, 64 * n_words - c)).reshape(n_words, 64).astype(jnp.uint64)
+    words = jnp.sum(bits << jnp.arange(64, dtype=jnp.uint64), axis=1)  # disjoint bits: the sum is the bitwise or
+    counts = jax.lax.population_count(words).astype(jnp.int32)
+    slot = jnp.arange(k, dtype=jnp.int32)
+    word = jnp.zeros((k,), jnp.uint64)
+    before = jnp.zeros((k,), jnp.int32)
+    base = jnp.zeros((k,), jnp.int32)
+    total = jnp.int32(0)
+    for w in range(n_words):  # select the word of each slot (a handful of words: no gather)
+        here = slot >= total
+        word = jnp.where(here, words[w], word)
+        before = jnp.where(here, total, before)
+        base = jnp.where(here, 64 * w, base)
+        total = total + counts[w]
+    at = base + kth_set_bit(word, slot - before)
+    return jnp.where(slot < total, at, c), total
+
+
 def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) -> NeighborList:
     """All pairs i ≠ j of active particles with |r_j − r_i| < radius.
 
@@ -171,7 +208,6 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
     sx, sy = pos[0, order], pos[1, order]
     r2max = radius * radius
     n_cand = 3 * s_cap
-    wanted = jnp.arange(1, k_cap + 1, dtype=jnp.int32)
 
     def one(i):
         cx = ix[i] + columns
@@ -186,11 +222,9 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
         dx = sx[s] - pos[0, i]
         dy = sy[s] - pos[1, i]
         ok = (valid & (j != i) & (dx * dx + dy * dy < r2max) & active[i]).reshape(-1)
-        # compaction without a scatter: the k-th listed neighbour is the first candidate where cumsum(ok) = k
-        seen = jnp.cumsum(ok, dtype=jnp.int32)
-        at = jnp.searchsorted(seen, wanted, side="left", method="scan_unrolled")
+        at, count = compact(ok, k_cap)
         row = jnp.where(at < n_cand, j.reshape(-1)[jnp.minimum(at, n_cand - 1)], n)
-        return row.astype(jnp.int32), seen[-1]
+        return row.astype(jnp.int32), count
 
     idx, count = jax.lax.map(one, jnp.arange(n, dtype=jnp.int32), batch_size=min(batch_size, n))
     max_count = jnp.max(count)

@@ -365,3 +365,29 @@ def test_trimmed_capacities_hold_a_compressed_jittered_lattice():
     ix, iy = neighbors.cell_coords(jnp.asarray(pos), grid)
     np.testing.assert_array_equal(np.asarray(nl.cell_xy[0]), np.asarray(ix))
     np.testing.assert_array_equal(np.asarray(nl.cell_xy[1]), np.asarray(iy))
+
+
+# ----------------------------------------------------------------------------------------------- compaction
+
+
+@pytest.mark.parametrize("length", [1, 37, 63, 64, 65, 156, 200])
+def test_compact_lists_the_first_true_entries_in_order(length):
+    """neighbors.compact against np.flatnonzero: word boundaries, empty and full masks, fewer/more than k."""
+    import jax
+
+    rng = np.random.default_rng(length)
+    masks = [np.zeros(length, bool), np.ones(length, bool)] + [rng.random(length) < f for f in (0.05, 0.3, 0.7)]
+    for k in (1, 12, 37):
+        at, count = jax.vmap(lambda m: neighbors.compact(m, k))(jnp.asarray(np.stack(masks)))
+        for m, a, c in zip(masks, np.asarray(at), np.asarray(count)):
+            want = np.flatnonzero(m)[:k]
+            assert c == m.sum()
+            np.testing.assert_array_equal(a[: len(want)], want)
+            assert np.all(a[len(want):] == length)
+
+
+def test_kth_set_bit_high_bits():
+    """Bit positions up to 63 of a uint64 (the sign bit of a signed word included)."""
+    x = jnp.uint64((1 << 63) | (1 << 40) | 1)
+    got = [int(neighbors.kth_set_bit(x, jnp.int32(q))) for q in range(3)]
+    assert got == [0, 40, 63]
