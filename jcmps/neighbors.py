@@ -206,6 +206,7 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
     slots = jnp.arange(s_cap, dtype=jnp.int32)
     # candidates are read from the sorted coordinates: each run is contiguous in memory
     sx, sy = pos[0, order], pos[1, order]
+    rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))  # sorted position of each particle
     r2max = radius * radius
     n_cand = 3 * s_cap
 
@@ -218,12 +219,12 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
         first = lo[:, None] + slots[None, :]  # (3, S) positions in the sorted order
         valid = valid_col[:, None] & (first < hi[:, None])
         s = jnp.clip(first, 0, n - 1)
-        j = order[s]
         dx = sx[s] - pos[0, i]
         dy = sy[s] - pos[1, i]
-        ok = (valid & (j != i) & (dx * dx + dy * dy < r2max) & active[i]).reshape(-1)
+        ok = (valid & (s != rank[i]) & (dx * dx + dy * dy < r2max) & active[i]).reshape(-1)
         at, count = compact(ok, k_cap)
-        row = jnp.where(at < n_cand, j.reshape(-1)[jnp.minimum(at, n_cand - 1)], n)
+        # only the listed candidates are mapped back to particle indices
+        row = jnp.where(at < n_cand, order[s.reshape(-1)[jnp.minimum(at, n_cand - 1)]], n)
         return row.astype(jnp.int32), count
 
     idx, count = jax.lax.map(one, jnp.arange(n, dtype=jnp.int32), batch_size=min(batch_size, n))
