@@ -19,7 +19,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .kernels import weight
 
 DIM = 2
 
@@ -33,6 +32,8 @@ class Pairs(NamedTuple):
         dx, dy: (N, K) components of r_ij = r_j − r_i.
         r: (N, K) |r_ij|, 1 where invalid (so 1/r is finite and gradients stay finite).
         i: (N,) the particle of each row, or None when row k is particle k (the whole list).
+        inv_r: (N, K) 1/r, computed once: the operators multiply by it (w = re·(1/r) − 1, e = r_ij·(1/r),
+            re/r³ = re·(1/r)³) instead of dividing by r in every pair sum (a difference of rounding only).
     """
 
     j: jax.Array
@@ -41,6 +42,7 @@ class Pairs(NamedTuple):
     dy: jax.Array
     r: jax.Array
     i: jax.Array | None = None
+    inv_r: jax.Array | None = None
 
 
 def rows(pairs: Pairs, phi):
@@ -61,7 +63,7 @@ def pair_geometry(pos, idx, i=None) -> Pairs:
     # Double `where`: the sqrt never sees 0, so d r / d pos is finite on padded entries.
     safe = valid & (r2 > 0)
     r = jnp.where(safe, jnp.sqrt(jnp.where(safe, r2, 1.0)), 1.0)
-    return Pairs(j=j, valid=safe, dx=dx, dy=dy, r=r, i=i)
+    return Pairs(j=j, valid=safe, dx=dx, dy=dy, r=r, i=i, inv_r=1.0 / r)
 
 
 ROW_BLOCK = 2048  # rows per block of ``map_rows``
@@ -92,8 +94,9 @@ def within(pairs: Pairs, re: float, include=None):
 
 
 def pair_weights(pairs: Pairs, re: float, include=None):
-    """w_ij = re/r − 1 on ``within(pairs, re, include)``, else 0."""
-    return jnp.where(within(pairs, re, include), weight(pairs.r, re), 0.0)
+    """w_ij = re/r − 1 on ``within(pairs, re, include)``, else 0 (``jcmps.kernels.weight``, evaluated as
+    re·(1/r) − 1)."""
+    return jnp.where(within(pairs, re, include), (re * pairs.inv_r - 1.0), 0.0)
 
 
 def number_density(pairs: Pairs, re: float, include=None):
@@ -115,7 +118,7 @@ def dndt_hs(pairs: Pairs, vel, re: float, include=None, pair_mask=None):
     du = jnp.where(m, vel[0][pairs.j] - rows(pairs, vel[0])[:, None], 0.0)
     dv = jnp.where(m, vel[1][pairs.j] - rows(pairs, vel[1])[:, None], 0.0)
     rdotu = pairs.dx * du + pairs.dy * dv
-    return -jnp.sum(jnp.where(m, re / pairs.r**3 * rdotu, 0.0), axis=1)
+    return -jnp.sum(jnp.where(m, re * pairs.inv_r**3 * rdotu, 0.0), axis=1)
 
 
 def laplacian_standard(phi, pairs: Pairs, re: float, n0: float, lam: float, include=None):
@@ -127,7 +130,7 @@ def laplacian_standard(phi, pairs: Pairs, re: float, n0: float, lam: float, incl
 def hl_weights(pairs: Pairs, re: float, n0: float, scale: float, include=None):
     """HL coefficients (scale / n0)(5 − d) re / r³ on the masked pairs."""
     m = within(pairs, re, include)
-    return jnp.where(m, (scale / n0) * (5 - DIM) * re / pairs.r**3, 0.0)
+    return jnp.where(m, (scale / n0) * (5 - DIM) * re * pairs.inv_r**3, 0.0)
 
 
 def laplacian_hl(phi, pairs: Pairs, re: float, n0: float, scale: float = 1.0, include=None):
@@ -143,7 +146,7 @@ def gc_matrix(pairs: Pairs, re: float, n0: float, include=None, det_min: float =
     (det ≥ det_min / d², d² being 1/det on a full lattice). Elsewhere C = d I, the uncorrected gradient.
     """
     w = pair_weights(pairs, re, include) / n0
-    ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
+    ex, ey = pairs.dx * pairs.inv_r, pairs.dy * pairs.inv_r
     mxx = jnp.sum(w * ex * ex, axis=1)
     mxy = jnp.sum(w * ex * ey, axis=1)
     myy = jnp.sum(w * ey * ey, axis=1)
@@ -199,8 +202,8 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
             big = jnp.broadcast_to((phii - hat)[:, None], phij.shape)
         else:
             raise ValueError(f"unknown gradient form {form!r}")
-    w = jnp.where(m, weight(pairs.r, re), 0.0)
-    f = big * w / pairs.r**2
+    w = jnp.where(m, (re * pairs.inv_r - 1.0), 0.0)
+    f = big * w * pairs.inv_r**2
     if pair_scale is not None:
         f = f * pair_scale
     gx = jnp.sum(f * pairs.dx, axis=1) / n0
@@ -216,6 +219,6 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
 def asymmetry(pairs: Pairs, re: float, n0: float, include=None):
     """|(1/n0) Σ_j w_ij r_ij / r| — zero for a full, symmetric neighbourhood; large at a free surface."""
     w = pair_weights(pairs, re, include) / n0
-    ax = jnp.sum(w * pairs.dx / pairs.r, axis=1)
-    ay = jnp.sum(w * pairs.dy / pairs.r, axis=1)
+    ax = jnp.sum(w * pairs.dx * pairs.inv_r, axis=1)
+    ay = jnp.sum(w * pairs.dy * pairs.inv_r, axis=1)
     return jnp.sqrt(ax * ax + ay * ay)

@@ -179,7 +179,7 @@ def _collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     per-particle quantity proportional to the mass (ρ0: equal volumes). All pairs act at once (gather only).
     Returns the velocity after the impulses, (2, rows of ``pairs``)."""
     m = pairs.valid & (pairs.r < distance) & ops.rows(pairs, fluid)[:, None] & (fluid | solid)[pairs.j]
-    ex, ey = pairs.dx / pairs.r, pairs.dy / pairs.r
+    ex, ey = pairs.dx * pairs.inv_r, pairs.dy * pairs.inv_r
     ui, vi = ops.rows(pairs, vel[0]), ops.rows(pairs, vel[1])
     du = vel[0][pairs.j] - ui[:, None]
     dv = vel[1][pairs.j] - vi[:, None]
