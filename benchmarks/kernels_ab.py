@@ -13,13 +13,18 @@ times, interleaved. One JSON line per size: ``base_cpu_ms`` / ``new_cpu_ms`` (pr
 repeats: less sensitive than wall time to other jobs on shared cores; with ``--one-thread`` XLA runs single-threaded
 so that CPU time is the work done), ``*_wall_ms``, ``cpu_ratio`` and ``wall_ratio`` (new / base), the capacities
 ``*_grid`` ([cell_capacity, max_neighbors]), ``*_compile_s``, mean CG iterations, ``p_max_rel_diff`` (final
-pressure fields, relative to the largest pressure) and ``pos_max_diff_m``. No timed assertions.
+pressure fields, relative to the largest pressure) and ``pos_max_diff_m``. With ``--split``, also the per-phase
+CPU times [ms] of one step on the saved state, ``*_split_ms`` = {neighbors, operators, solve}, cut as
+``benchmarks/step.py`` cuts them (each package's own ``step`` traced with its neighbour build and PPE solve
+replaced by their results; median of repeated calls). No timed assertions.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import statistics
 import os
 import subprocess
 import sys
@@ -61,6 +66,67 @@ def package_run(pkg, k: int, state_np, phys_np, steps: int):
     return (lambda: step_mod.run_chunk(state, phys, model, steps)), model, compile_s
 
 
+@contextlib.contextmanager
+def replaced(pkg, build, solve):
+    """Let ``pkg.step.step`` see ``build`` and ``solve`` as its ``neighbors.build`` and ``ppe.solve``."""
+    saved = pkg.neighbors.build, pkg.ppe.solve
+    pkg.neighbors.build, pkg.ppe.solve = build, solve
+    try:
+        yield
+    finally:
+        pkg.neighbors.build, pkg.ppe.solve = saved
+
+
+def cpu_ms(fn, *args, repeats: int = 7) -> float:
+    """Median process CPU time [ms] of ``fn(*args)`` after one untimed (compiling) call."""
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        c = time.process_time()
+        jax.block_until_ready(fn(*args))
+        times.append(1e3 * (time.process_time() - c))
+    return statistics.median(times)
+
+
+def phase_split(pkg, state, phys, model) -> dict:
+    """CPU ms of the neighbour build, the operators (the rest of ``step``) and the PPE solve of one step."""
+    real_build, real_solve = pkg.neighbors.build, pkg.ppe.solve
+    seen = {}
+
+    def capture(state, phys):
+        def build(pos, active, grid, radius, *a, **k):
+            seen["build"] = (pos, active)
+            return real_build(pos, active, grid, radius, *a, **k)
+
+        def solve(system, j, p_guess, opts, *a):
+            seen["solve"] = (system, j, p_guess, *a)
+            return real_solve(system, j, p_guess, opts, *a)
+
+        with replaced(pkg, build, solve):
+            pkg.step.step(state, phys, model)
+        return seen["build"] + seen["solve"]
+
+    pos, active, system, j, p_guess, *rest = jax.jit(capture)(state, phys)
+    build = jax.jit(lambda p, a: real_build(p, a, model.grid, model.re_max))
+    solve = jax.jit(lambda s, jj, g, *r: real_solve(s, jj, g, model.solver, *r[:1], model.grid.shape))
+    nl = build(pos, active)
+    sol = solve(system, j, p_guess, *rest[:1])
+
+    def ops_phase(state, phys, nl, sol):
+        out = {}
+
+        def solve_stub(system, *_):
+            out["system"] = system
+            return sol
+
+        with replaced(pkg, lambda *_, **__: nl, solve_stub):
+            new, rec = pkg.step.step(state, phys, model)
+        return new, rec, out["system"]
+
+    return {"neighbors": cpu_ms(build, pos, active), "operators": cpu_ms(jax.jit(ops_phase), state, phys, nl, sol),
+            "solve": cpu_ms(solve, system, j, p_guess, *rest[:1])}
+
+
 def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
     k = bench.choose_k(size)
     sim = bench.spin_up(k, 0.15, args.spinup_steps, 0.2)
@@ -75,6 +141,10 @@ def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
         out[name] = dict(run=run, grid=[model.grid.cell_capacity, model.grid.max_neighbors], compile_s=compile_s,
                          p=np.asarray(final.p), pos=np.asarray(final.pos), iters=float(np.mean(rec.cg_iters)),
                          cpu=[], wall=[])
+        if args.split:
+            state = pkg.particles.State(*[jnp.asarray(x) for x in state_np])
+            phys_pkg = pkg.particles.Physics(*[jnp.asarray(x) for x in phys_np])
+            out[name]["split"] = phase_split(pkg, state, phys_pkg, model)
     for _ in range(args.repeats):
         for o in out.values():
             c, w = time.process_time(), time.perf_counter()
@@ -87,6 +157,8 @@ def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
     for name, o in out.items():
         res.update({f"{name}_cpu_ms": min(o["cpu"]), f"{name}_wall_ms": min(o["wall"]), f"{name}_grid": o["grid"],
                     f"{name}_compile_s": o["compile_s"], f"{name}_cg_iters_mean": o["iters"]})
+        if "split" in o:
+            res[f"{name}_split_ms"] = o["split"]
     res["cpu_ratio"] = min(n["cpu"]) / min(b["cpu"])
     res["wall_ratio"] = min(n["wall"]) / min(b["wall"])
     res["p_max_rel_diff"] = float(np.max(np.abs(n["p"] - b["p"])) / max(np.max(np.abs(b["p"])), 1e-300))
@@ -102,6 +174,7 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="interleaved timed chunks per package (best kept)")
     parser.add_argument("--spinup-steps", type=int, default=60, help="spin-up steps (Courant 0.2)")
     parser.add_argument("--one-thread", action="store_true", help="single-threaded XLA (CPU time = work)")
+    parser.add_argument("--split", action="store_true", help="also time the phases of one step (CPU ms)")
     args = parser.parse_args(argv)
     import jcmps
 
