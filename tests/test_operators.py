@@ -454,3 +454,41 @@ def test_ppe_gmres_agrees_with_cg(sysdata):
     y = np.linalg.solve(A, np.asarray(system.rhs))
     p_direct = np.where(np.asarray(system.unknown), y / np.asarray(system.sqrt_diag), 0.0)
     assert rel_err(cg.p, p_direct) <= 1e-8
+
+
+# ----------------------------------------------------------------------------------------------- row blocks
+
+
+def test_map_rows_matches_the_whole_list():
+    """ops.map_rows (blocks of rows, the last one padded) gives the whole-list values of per-row operators, and
+    the same derivative with respect to the positions."""
+    pos = jnp.asarray(lattice(n=14, jitter=0.3, seed=5))
+    whole = pairs_for(pos, 3.1 * L0)
+    idx = jnp.where(whole.valid, whole.j, pos.shape[1])  # the list as neighbors.build gave it
+    rng = np.random.default_rng(6)
+    phi = jnp.asarray(rng.standard_normal(pos.shape[1]))
+    vel = jnp.asarray(rng.standard_normal(pos.shape))
+    some = jnp.asarray(rng.random(pos.shape[1]) < 0.8)
+    re_n, re_ppe = 2.1 * L0, 3.1 * L0
+
+    def terms(pairs):
+        corr = ops.gc_matrix(pairs, re_n, 6.5, some)[0]
+        return {"n": ops.number_density(pairs, re_n, some),
+                "div": ops.dndt_hs(pairs, vel, re_ppe, some),
+                "lap": ops.laplacian_hl(phi, pairs, re_ppe, 19.0, 0.5, some),
+                "grad": ops.gradient(phi, pairs, re_n, 6.5, "standard", some).T,
+                "corr": corr,
+                "w": ops.hl_weights(pairs, re_ppe, 19.0, 0.5, some)}
+
+    want = terms(ops.pair_geometry(pos, idx))
+    for block_rows in (37, 64, 1000):  # a remainder block, several blocks, one block
+        got = ops.map_rows(terms, pos, idx, block_rows)
+        for key in want:
+            np.testing.assert_allclose(got[key], want[key], rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(want[key]))))
+
+    def loss(p, f):
+        return jnp.sum(f(p)["grad"] ** 2) + jnp.sum(f(p)["div"] ** 2)
+
+    g_whole = jax.grad(loss)(pos, lambda p: terms(ops.pair_geometry(p, idx)))
+    g_rows = jax.grad(loss)(pos, lambda p: ops.map_rows(terms, p, idx, 64))
+    np.testing.assert_allclose(g_rows, g_whole, rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(g_whole))))
