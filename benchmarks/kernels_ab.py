@@ -39,6 +39,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+# this checkout's package, not whichever jcmps is installed (an editable install may point at another checkout)
+sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import step as bench  # noqa: E402  (benchmarks/step.py: resolution rule and spin-up)
 
@@ -159,6 +161,7 @@ def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
                     f"{name}_compile_s": o["compile_s"], f"{name}_cg_iters_mean": o["iters"]})
         if "split" in o:
             res[f"{name}_split_ms"] = o["split"]
+    res["new_package"] = os.path.dirname(new_pkg.__file__)
     res["cpu_ratio"] = min(n["cpu"]) / min(b["cpu"])
     res["wall_ratio"] = min(n["wall"]) / min(b["wall"])
     res["p_max_rel_diff"] = float(np.max(np.abs(n["p"] - b["p"])) / max(np.max(np.abs(b["p"])), 1e-300))
