@@ -78,7 +78,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import jcmps
+# this checkout's package, not whichever jcmps is installed
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jcmps  # noqa: E402
 from jcmps import neighbors, ppe
 from jcmps.particles import FLUID, INACTIVE
 from jcmps.scenes import base as scene_base

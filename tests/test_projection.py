@@ -138,7 +138,7 @@ def test_projected_velocity_meets_the_divergence_target(carriers, difference):
     p_old = jnp.where(c["member"], jnp.asarray(rng.normal(size=n)) * 100.0, 0.0)
     source = -proj.divergence(op, u_star) + extra
     system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], source, p_old, dt)
-    opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none")
+    opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none", density_tol=0.0)
     kdt = system.kappa_dt2
     apply_fn = (lambda pp: proj.apply_difference(op, pp, kdt)) if difference else None
     sol = proj.solve(system, jnp.zeros(n), opts, None, apply_fn)
@@ -166,7 +166,7 @@ def test_solve_gradient_matches_finite_difference():
     dt = 0.5 / 100.0
     rng = np.random.default_rng(8)
     source = jnp.asarray(rng.normal(size=n))
-    opts = SolverOptions(tol=1e-13, max_iters=2000, preconditioner="none")
+    opts = SolverOptions(tol=1e-13, max_iters=2000, preconditioner="none", density_tol=0.0)
 
     def f(a):
         system = proj.assemble(op, c["member"], c["dirichlet"], a * c["kappa"], source, jnp.zeros(n), dt)
