@@ -248,7 +248,7 @@ class SolverOptions:
         density_tol: with ε > 0 (default 1e-6), the solve also stops once the residual, as a one-step
             number-density error Δt² √D_i |r̂_i| (``jcmps.ppe.tolerance``), is below ε at every particle, even
             above ``tol``; 0: off (``tol`` alone). In the Koshizuka & Oka dam break the scheme's own density
-            deviation (largest mean n/n0, 1.02774 at ε = 0) is unchanged to 1e-5 at ε = 1e-6 and 1e-5 and moves to
+            deviation (largest mean n/n0, 1.02774 at ε = 0) is the same within 1e-5 at ε = 1e-6 and 1e-5 and moves to
             1.02694 at 1e-4, while CG needs 73, 39, 26 and 11 iterations per step; the validation cases stay
             within their run-to-run scatter at 1e-6 and 1e-5. The one-particle load at a wedge's wetting front
             does not: the wedge scene keeps ε = 0 (see ``jcmps.scenes.slamming``). Finite-difference checks of
