@@ -217,7 +217,7 @@ def _solve_with(opts: SolverOptions, mv, b, y0, precond=None, atol=None):
     return c * sol.value, sol.stats["num_steps"]
 
 
-def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid_shape=None):
+def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid_shape=None, slots=None):
     """The map r ↦ M r of ``opts.preconditioner`` for this system, or None (plain CG).
 
     * ``"none"``, ``"jacobi"``: None. Â has a unit diagonal, so Jacobi is the identity.
@@ -229,7 +229,8 @@ def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid
       cell coordinates of every particle on the neighbour grid and the grid shape (without them: plain CG).
 
     Every M is symmetric positive definite and built from stop-gradient values (it sets the convergence rate,
-    not the solution). GMRES runs unpreconditioned.
+    not the solution). GMRES runs unpreconditioned. ``slots``: the system's ``slot_major`` arrays, when the caller
+    has them already (``solve``), so that â is transposed once per solve.
     """
     kind = opts.preconditioner
     if kind == "auto":
@@ -238,7 +239,7 @@ def preconditioner(system: PPESystem, j, opts: SolverOptions, cell_xy=None, grid
         return None
     coef = jax.lax.stop_gradient(system.coef)
     sys_ng = system._replace(coef=coef)
-    coef_t, j_t = slot_major(sys_ng, j)
+    coef_t, j_t = slot_major(sys_ng, j) if slots is None else (jax.lax.stop_gradient(slots[0]), slots[1])
     mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
     if kind == "chebyshev":
         lam = gershgorin(jnp.ones_like(system.rhs), jnp.sum(jnp.abs(coef), axis=1))
@@ -265,8 +266,8 @@ def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid
 
     ``cell_xy`` ((ix, iy) of every particle on the neighbour grid) and ``grid_shape`` are needed by the multigrid
     preconditioner only (see ``preconditioner``)."""
-    precond = preconditioner(system, j, opts, cell_xy, grid_shape)
     coef_t, j_t = slot_major(system, j)  # transposed once per solve, read by every product of the solve
+    precond = preconditioner(system, j, opts, cell_xy, grid_shape, (coef_t, j_t))
     mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)

@@ -113,7 +113,8 @@ def gradient(op: ExactOperator, p):
 
 def gradient_difference(op: ExactOperator, p):
     """M (G_d p)_k = Σ_j (m_jk p_j − m_kj p_k) c_kj = M G p − 2 p_k Σ_j m_kj c_kj: the difference form, zero for a
-    uniform p on any stencil but not −D^T (``"exact_difference"``)."""
+    uniform p on any stencil with symmetric masks (m_jk = m_kj; not at a liquid row that leaves out its gas
+    neighbours), but not −D^T (``"exact_difference"``)."""
     g = gradient(op, p)
     return jnp.stack([g[0] - 2.0 * op.sx * p, g[1] - 2.0 * op.sy * p])
 
@@ -123,6 +124,23 @@ def apply_difference(op: ExactOperator, p, kappa_dt2):
     target; not symmetric (solved by GMRES)."""
     v = op.w * gradient_difference(op, extend(op, p))
     return kappa_dt2 * p - gather_rows(op, divergence(op, v))
+
+
+def divergence_sum(op: ExactOperator, u):
+    """(D_s u)_i = Σ_j m_ij c_ij · (u_j + u_i) = (D u)_i + 2 (Σ_j m_ij c_ij) · u_i: the sum form, whose adjoint is
+    the difference gradient, D_s^T p = −M G_d p (so D_s^T applied to a uniform pressure is zero on any stencil with
+    symmetric masks)."""
+    return divergence(op, u) + 2.0 * (op.sx * u[0] + op.sy * u[1])
+
+
+def apply_sum(op: ExactOperator, p, kappa_dt2):
+    """A_s p = E^T D_s W D_s^T E p + κ p/Δt²: symmetric positive semi-definite, with the projection
+    u^{k+1} = u* − Δt W M G_d E p (``"exact_sum"``, whose source is −D_s u*: u^{k+1} meets its target in D_s).
+
+    D_s u = D u + 2 s·u (s_i = Σ_j m_ij c_ij) is the divergence of n u rather than the Lagrangian rate of n, so the
+    constraint is not invariant under a uniform translation where s ≠ 0 (off the lattice, next to a free surface)."""
+    v = op.w * gradient_difference(op, extend(op, p))
+    return kappa_dt2 * p - gather_rows(op, divergence_sum(op, v))
 
 
 def apply(op: ExactOperator, p, kappa_dt2):
@@ -220,15 +238,19 @@ def preconditioner(system: ExactSystem, laplacian_system, j, opts, cell_xy=None,
     return lambda r: s * inner(s * r)
 
 
-def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None):
+def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None, symmetric_apply=False):
     """Solve Â y = b̂ by CG (warm-started from ``p_guess``) inside ``lax.custom_linear_solve`` (Â is symmetric, so
     the adjoint solve reuses the forward matvec); with ``apply_fn`` (p ↦ A p, any operator: ``"exact_difference"``)
-    by GMRES, with an adjoint GMRES solve on the transposed matvec. Returns a ``jcmps.ppe.PPESolution``."""
+    by GMRES, with an adjoint GMRES solve on the transposed matvec, or by CG with ``symmetric_apply`` (a symmetric
+    ``apply_fn``: ``"exact_sum"``). Returns a ``jcmps.ppe.PPESolution``."""
     import dataclasses
 
     from . import ppe
 
-    if apply_fn is not None:
+    if apply_fn is not None and symmetric_apply:
+        mv = scaled(system, apply_fn)
+        apply_fn = None
+    elif apply_fn is not None:
         opts = dataclasses.replace(opts, method="gmres")
         precond = None
         mv = scaled(system, apply_fn)

@@ -309,8 +309,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
         surface = surface | (member & ~gas & geo["few"])
     n_ppe = geo["n_ppe"]
-    exact = sch.projection in ("exact", "exact_difference")
-    difference = sch.projection == "exact_difference"
+    exact = sch.projection in ("exact", "exact_difference", "exact_sum")
+    difference = sch.projection in ("exact_difference", "exact_sum")
     exact_mps = sch.projection == "exact_mps"
     if exact or exact_mps:
         # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
@@ -334,7 +334,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             dndt_now = geo["dndt_now"] if sch.ecs else None
             n_src = n_ppe
         if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
-            dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
+            div = proj.divergence_sum if sch.projection == "exact_sum" else proj.divergence
+            dndt_star = -(model.n0_ppe / model.hs_scale) * div(exact_op, vel_star)
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
@@ -385,6 +386,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             kdt = system.kappa_dt2
             sol = proj.solve(system, state.p, model.solver, None,
                              lambda pp: kdt * pp - proj.divergence(exact_op, mps_accel(on_anchor(pp))))
+        elif sch.projection == "exact_sum":
+            kdt = system.kappa_dt2
+            sol = proj.solve(system, state.p, model.solver, precond, lambda pp: proj.apply_sum(exact_op, pp, kdt),
+                             symmetric_apply=True)
         elif difference:
             kdt = system.kappa_dt2
             sol = proj.solve(system, state.p, model.solver, None, lambda pp: proj.apply_difference(exact_op, pp, kdt))

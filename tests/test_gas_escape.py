@@ -9,7 +9,7 @@ import pytest
 from jcmps import multiphase as mp, neighbors, operators as ops
 from jcmps.config import ConfigError
 from jcmps.scenes.geometry import block
-from jcmps.simulation import Simulation, load_config
+from jcmps.simulation import Simulation, SimulationError, load_config
 from jcmps.step import adaptive_time_step
 
 N0 = 6.5397  # n0 at re = 2.1 l0 (lattice, l0 = 1)
@@ -216,7 +216,6 @@ def test_liquid_impact_with_gas_runs_through_and_cushions():
     Whether one run with gas completes is a chaotic draw (README, "Findings"): with the default solver, c_l = 100
     m/s stops at step 231 while 100.001, 99.999 and 100.002 m/s complete. So the claim tested is the ensemble's:
     at least two of three draws of c_l (relative 1e-5) complete, and each that completes is cushioned."""
-    from jcmps.simulation import SimulationError
 
     base = ["l0=0.008", "run.progress=false"]
     no_gas = Simulation(load_config("liquid_impact", base + ["gas=false"]))

@@ -216,3 +216,47 @@ def test_uniform_pressure_exerts_no_force_next_to_a_wall_with_carriers():
         else:
             # G points away from the wall (the row next to it most): the acceleration −G/ρ pulls into it
             assert np.max(g[1]) > 100.0 and np.min(g[1]) > -1e-9
+
+
+def test_sum_divergence_is_the_adjoint_of_the_difference_gradient():
+    """``"exact_sum"``: D_s^T p = −M G_d p on a jittered stencil with phase masks and carriers, so a uniform
+    pressure exerts no force anywhere (where the sum form G pushes with (p/M) Σ_j c_ij), A_s is symmetric positive
+    definite, and the projected velocity meets D_s u^{k+1} = target to the solver tolerance."""
+    _, pairs, c = _cloud(seed=9)
+    op = _operator(pairs, c, carriers=False)
+    n = c["rho"].shape[0]
+    rng = np.random.default_rng(10)
+    p = jnp.asarray(rng.normal(size=n))
+    u0 = jnp.zeros((2, n))
+    (dt_p,) = jax.linear_transpose(lambda v: proj.divergence_sum(op, v), u0)(p)
+    np.testing.assert_allclose(np.asarray(-proj.gradient_difference(op, p)), np.asarray(dt_p), rtol=1e-11,
+                               atol=1e-12)
+    uniform = jnp.full(n, 1000.0)
+    # with the phase masks a gas row next to the liquid still counts the liquid row that does not count it:
+    # a uniform pressure pushes there (m_jk ≠ m_kj), and only there; with symmetric masks nowhere
+    interface = np.asarray(jnp.any(op.rx != op.cx, axis=1))
+    assert interface.any()
+    push = np.asarray(jnp.max(jnp.abs(proj.gradient_difference(op, uniform)), axis=0))
+    assert push[~interface].max() < 1e-9 and push[interface].max() > 1.0
+    sym = _operator(pairs, c, phase_rows=False, carriers=False)
+    assert float(jnp.max(jnp.abs(proj.gradient_difference(sym, uniform)))) < 1e-9
+    assert float(jnp.max(jnp.abs(proj.gradient(sym, uniform)))) > 1.0  # the sum form does push (jittered)
+
+    dt = 0.5 / 100.0
+    u_star = jnp.where(c["fluid"], jnp.asarray(rng.normal(size=(2, n))), 0.0)
+    extra = jnp.asarray(rng.normal(size=n))
+    source = -proj.divergence_sum(op, u_star) + extra
+    system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], source, jnp.zeros(n), dt)
+    kdt = system.kappa_dt2
+    apply_fn = lambda pp: proj.apply_sum(op, pp, kdt)  # noqa: E731
+    rows = np.asarray(system.unknown)
+    basis = np.eye(n)[:, rows]
+    a = np.stack([np.asarray(apply_fn(jnp.asarray(b)))[rows] for b in basis.T], axis=1)
+    np.testing.assert_allclose(a, a.T, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+    assert np.linalg.eigvalsh(0.5 * (a + a.T)).min() > 0
+    opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none", density_tol=0.0)
+    sol = proj.solve(system, jnp.zeros(n), opts, None, apply_fn, symmetric_apply=True)
+    assert bool(sol.converged)
+    u_new = u_star - dt * proj.acceleration(op, sol.p, difference=True)
+    res = c["kappa"] * sol.p / dt + proj.divergence_sum(op, u_new) - extra
+    assert np.max(np.abs(np.asarray(res)[rows])) < 1e-9 * float(jnp.max(jnp.abs(source)))
