@@ -124,15 +124,16 @@ class Scheme:
             velocity meets the source's divergence target to the solver tolerance (``jcmps.projection``).
             ``"exact_difference"``: the same D and target, projected with the difference form G_d (zero for a
             uniform pressure on any stencil, not −D^T): D u^{k+1} meets the target too, but the PPE is not
-            symmetric and is solved by GMRES. ``"exact_sum"``: the difference form G_d with its own adjoint, the sum
-            divergence D_s u = Σ_j c_ij·(u_j + u_i), in the source and the operator (A = D_s W D_s^T, symmetric,
-            CG): a uniform pressure exerts no force on any stencil (with ``interface_source = "all"``), but D_s is
-            not Galilean invariant where Σ_j c_ij ≠ 0 (a translating liquid next to a free surface or gas). ``"exact_mps"``: the same D and
-            target with the scheme's own projection gradient (GC difference form with the pair density, dummies
-            extrapolated hydrostatically; the standard form's nonlinear offset left out): A = κ/Δt² − D(ρ⁻¹G_mps),
-            by GMRES. Measured unstable (the piston's speed grows ×3–10 per step from step 3): kept to show that an
-            exact divergence with a gradient that is not −D^T is an oblique projection, which can add kinetic
-            energy.
+            symmetric and is solved by GMRES. ``"exact_sum"``: D_b = D + diag(b) with b chosen so that the column
+            sums of D_b vanish (``jcmps.projection.balanced``), in the source and the operator (A = D_b W D_b^T,
+            symmetric, CG): the projection's gradient is then the difference form, and a uniform pressure exerts no
+            force on any stencil, but D_b (with symmetric masks the sum form Σ_j c_ij·(u_j + u_i)) reads a uniform
+            translation as compression where Σ_j c_ij ≠ 0. ``"exact_sum_gas"``: the balance on the gas rows only
+            (liquid rows keep the invariant D). ``"exact_mps"``: the same D and target with the scheme's own
+            projection gradient (GC difference form with the pair density, dummies extrapolated hydrostatically;
+            the standard form's nonlinear offset left out): A = κ/Δt² − D(ρ⁻¹G_mps), by GMRES. Measured unstable
+            (the piston's speed grows ×3–10 per step from step 3): kept to show that an exact divergence with a
+            gradient that is not −D^T is an oblique projection, which can add kinetic energy.
         projection_wall_kappa: with ``projection = "exact"``, wall rows take the compressibility of the fluid in
             their kernel, κ_w = (1/n0) Σ_{j fluid} w_ij κ_j (``jcmps.projection.wall_compressibility``), instead of
             κ = 0: the exact wall row constrains the divergence of the fluid within re_ppe of the wall, which
@@ -181,7 +182,7 @@ class Scheme:
     adaptive_dt: float = 0.0
     adaptive_dt_min: float = 0.01
     interface_source: Literal["all", "phase"] = "all"
-    projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_mps"] = "mps"
+    projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_sum_gas", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
     projection_dummies: Literal["anchor", "none"] = "anchor"
 
@@ -195,7 +196,7 @@ class Scheme:
         _check_choice("scheme.mixture_kappa_rows", self.mixture_kappa_rows, ("fluid", "liquid"))
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
         _check_choice("scheme.projection", self.projection, ("mps", "exact", "exact_difference", "exact_sum",
-                                                                     "exact_mps"))
+                                                                     "exact_sum_gas", "exact_mps"))
         _check_choice("scheme.projection_dummies", self.projection_dummies, ("anchor", "none"))
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)

@@ -49,6 +49,8 @@ class ExactOperator(NamedTuple):
         w: (N,) W_k = 1/(ρ_k M) on particles whose velocity is projected, 0 elsewhere.
         carrier: (N,) int32 or None: with dummy particles carrying their wall particle's pressure, the particle
             whose pressure each one carries (itself for every other particle); None: dummies carry none.
+        balance: (2, N) or None: b_k added to the row's own velocity coefficient (``balanced``): D_b u = D u + b·u,
+            and then M G_b p = −D_b^T p = M G p − b p.
     """
 
     j: jax.Array
@@ -60,6 +62,7 @@ class ExactOperator(NamedTuple):
     sy: jax.Array
     w: jax.Array
     carrier: jax.Array | None = None
+    balance: jax.Array | None = None
 
 
 def extend(op: ExactOperator, p):
@@ -100,15 +103,34 @@ def build(pairs: ops.Pairs, re: float, n0: float, scale: float, volume: float, f
                          sx=jnp.sum(fx, axis=1), sy=jnp.sum(fy, axis=1), w=w, carrier=carrier)
 
 
+def balanced(op: ExactOperator, rows) -> ExactOperator:
+    """The operator with D_b = D + diag(b) whose column sums vanish on ``rows`` (N,) bool (``"exact_sum"``: every
+    row; ``"exact_sum_gas"``: the gas rows).
+
+    The column sum of D at k is −(t_k + s_k), t_k = Σ_j m_jk c_kj (s_k = Σ_j m_kj c_kj; t = s with symmetric masks).
+    With b_k = t_k + s_k on ``rows``, D_b^T applied to a uniform pressure is zero there on any stencil, and the
+    projection's gradient is the difference form with the reverse mask, M G_b p = Σ_j m_jk c_kj (p_j − p_k). The
+    divergence becomes D_b u = Σ_j m_ij c_ij·u_j + (t_i + s_i − s_i)·u_i, with symmetric masks the sum form
+    Σ_j c_ij·(u_j + u_i): the divergence of n u rather than the Lagrangian rate of n, so a uniform translation
+    reads as compression where Σ_j c_ij ≠ 0 (off the lattice, next to a free surface). Keeping the balance off the
+    liquid rows keeps their constraint invariant; the force it leaves there is divided by ρ_l."""
+    t = jnp.stack([jnp.sum(op.rx, axis=1), jnp.sum(op.ry, axis=1)])
+    s = jnp.stack([op.sx, op.sy])
+    return op._replace(balance=jnp.where(rows, t + s, 0.0))
+
+
 def divergence(op: ExactOperator, u):
-    """(D u)_i = Σ_j m_ij c_ij · (u_j − u_i), (N,) from u (2, N)."""
-    return (jnp.sum(op.cx * u[0][op.j] + op.cy * u[1][op.j], axis=1) - op.sx * u[0] - op.sy * u[1])
+    """(D u)_i = Σ_j m_ij c_ij · (u_j − u_i) (+ b_i·u_i with a balance), (N,) from u (2, N)."""
+    d = jnp.sum(op.cx * u[0][op.j] + op.cy * u[1][op.j], axis=1) - op.sx * u[0] - op.sy * u[1]
+    return d if op.balance is None else d + op.balance[0] * u[0] + op.balance[1] * u[1]
 
 
 def gradient(op: ExactOperator, p):
-    """M (G p)_k = −(D^T p)_k = Σ_j (m_jk p_j + m_kj p_k) c_kj, (2, N) (divide by M, or use W, for G p)."""
+    """M (G p)_k = −(D^T p)_k = Σ_j (m_jk p_j + m_kj p_k) c_kj (− b_k p_k with a balance), (2, N) (divide by M, or
+    use W, for G p)."""
     pj = p[op.j]
-    return jnp.stack([jnp.sum(op.rx * pj, axis=1) + op.sx * p, jnp.sum(op.ry * pj, axis=1) + op.sy * p])
+    g = jnp.stack([jnp.sum(op.rx * pj, axis=1) + op.sx * p, jnp.sum(op.ry * pj, axis=1) + op.sy * p])
+    return g if op.balance is None else g - op.balance * p
 
 
 def gradient_difference(op: ExactOperator, p):
@@ -126,23 +148,6 @@ def apply_difference(op: ExactOperator, p, kappa_dt2):
     return kappa_dt2 * p - gather_rows(op, divergence(op, v))
 
 
-def divergence_sum(op: ExactOperator, u):
-    """(D_s u)_i = Σ_j m_ij c_ij · (u_j + u_i) = (D u)_i + 2 (Σ_j m_ij c_ij) · u_i: the sum form, whose adjoint is
-    the difference gradient, D_s^T p = −M G_d p (so D_s^T applied to a uniform pressure is zero on any stencil with
-    symmetric masks)."""
-    return divergence(op, u) + 2.0 * (op.sx * u[0] + op.sy * u[1])
-
-
-def apply_sum(op: ExactOperator, p, kappa_dt2):
-    """A_s p = E^T D_s W D_s^T E p + κ p/Δt²: symmetric positive semi-definite, with the projection
-    u^{k+1} = u* − Δt W M G_d E p (``"exact_sum"``, whose source is −D_s u*: u^{k+1} meets its target in D_s).
-
-    D_s u = D u + 2 s·u (s_i = Σ_j m_ij c_ij) is the divergence of n u rather than the Lagrangian rate of n, so the
-    constraint is not invariant under a uniform translation where s ≠ 0 (off the lattice, next to a free surface)."""
-    v = op.w * gradient_difference(op, extend(op, p))
-    return kappa_dt2 * p - gather_rows(op, divergence_sum(op, v))
-
-
 def apply(op: ExactOperator, p, kappa_dt2):
     """A p = E^T D W D^T E p + κ p/Δt² (p zero off the unknown rows; E the identity without carriers)."""
     v = op.w * gradient(op, extend(op, p))
@@ -150,10 +155,11 @@ def apply(op: ExactOperator, p, kappa_dt2):
 
 
 def diagonal(op: ExactOperator, kappa_dt2):
-    """A_ii = Σ_j W_j |m_ij c_ij|² + W_i |Σ_j m_ij c_ij|² + κ_i/Δt² (each neighbour listed once per row); with
+    """A_ii = Σ_j W_j |m_ij c_ij|² + W_i |Σ_j m_ij c_ij − b_i|² + κ_i/Δt² (each neighbour listed once per row); with
     carriers, the sum of these over the row and its dummies' rows (the cross terms left out: a positive diagonal
     scaling, exact only without carriers)."""
-    d = jnp.sum(op.w[op.j] * (op.cx**2 + op.cy**2), axis=1) + op.w * (op.sx**2 + op.sy**2)
+    ox, oy = (op.sx, op.sy) if op.balance is None else (op.sx - op.balance[0], op.sy - op.balance[1])
+    d = jnp.sum(op.w[op.j] * (op.cx**2 + op.cy**2), axis=1) + op.w * (ox**2 + oy**2)
     return gather_rows(op, d) + kappa_dt2
 
 
@@ -238,19 +244,15 @@ def preconditioner(system: ExactSystem, laplacian_system, j, opts, cell_xy=None,
     return lambda r: s * inner(s * r)
 
 
-def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None, symmetric_apply=False):
+def solve(system: ExactSystem, p_guess, opts, precond=None, apply_fn=None):
     """Solve Â y = b̂ by CG (warm-started from ``p_guess``) inside ``lax.custom_linear_solve`` (Â is symmetric, so
     the adjoint solve reuses the forward matvec); with ``apply_fn`` (p ↦ A p, any operator: ``"exact_difference"``)
-    by GMRES, with an adjoint GMRES solve on the transposed matvec, or by CG with ``symmetric_apply`` (a symmetric
-    ``apply_fn``: ``"exact_sum"``). Returns a ``jcmps.ppe.PPESolution``."""
+    by GMRES, with an adjoint GMRES solve on the transposed matvec. Returns a ``jcmps.ppe.PPESolution``."""
     import dataclasses
 
     from . import ppe
 
-    if apply_fn is not None and symmetric_apply:
-        mv = scaled(system, apply_fn)
-        apply_fn = None
-    elif apply_fn is not None:
+    if apply_fn is not None:
         opts = dataclasses.replace(opts, method="gmres")
         precond = None
         mv = scaled(system, apply_fn)

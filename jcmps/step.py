@@ -309,8 +309,8 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
         surface = surface | (member & ~gas & geo["few"])
     n_ppe = geo["n_ppe"]
-    exact = sch.projection in ("exact", "exact_difference", "exact_sum")
-    difference = sch.projection in ("exact_difference", "exact_sum")
+    exact = sch.projection in ("exact", "exact_difference", "exact_sum", "exact_sum_gas")
+    difference = sch.projection == "exact_difference"
     exact_mps = sch.projection == "exact_mps"
     if exact or exact_mps:
         # the PPE D W D^T and the projection's gradient G = −M⁻¹ D^T from the source's own divergence D
@@ -323,6 +323,9 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             carrier = jnp.where(kind == DUMMY, state.anchor, jnp.arange(kind.shape[0], dtype=state.anchor.dtype))
         exact_op = proj.build(pairs, model.re_ppe, model.n0_ppe, model.hs_scale, volume, fwd, rev, rho, fluid,
                               carrier)
+        if sch.projection in ("exact_sum", "exact_sum_gas"):
+            # column sums of D zeroed (on every row, or on the gas rows): no force from a uniform pressure there
+            exact_op = proj.balanced(exact_op, active if sch.projection == "exact_sum" else gas)
     if sch.source == "hs":
         if sch.multiphase and sch.interface_source == "phase":
             # liquid rows measure the liquid's compression, not the gas's beside it (mp.phase_source_terms)
@@ -334,8 +337,7 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             dndt_now = geo["dndt_now"] if sch.ecs else None
             n_src = n_ppe
         if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
-            div = proj.divergence_sum if sch.projection == "exact_sum" else proj.divergence
-            dndt_star = -(model.n0_ppe / model.hs_scale) * div(exact_op, vel_star)
+            dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
         n_ref = None
         if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
@@ -386,10 +388,6 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
             kdt = system.kappa_dt2
             sol = proj.solve(system, state.p, model.solver, None,
                              lambda pp: kdt * pp - proj.divergence(exact_op, mps_accel(on_anchor(pp))))
-        elif sch.projection == "exact_sum":
-            kdt = system.kappa_dt2
-            sol = proj.solve(system, state.p, model.solver, precond, lambda pp: proj.apply_sum(exact_op, pp, kdt),
-                             symmetric_apply=True)
         elif difference:
             kdt = system.kappa_dt2
             sol = proj.solve(system, state.p, model.solver, None, lambda pp: proj.apply_difference(exact_op, pp, kdt))

@@ -218,45 +218,40 @@ def test_uniform_pressure_exerts_no_force_next_to_a_wall_with_carriers():
             assert np.max(g[1]) > 100.0 and np.min(g[1]) > -1e-9
 
 
-def test_sum_divergence_is_the_adjoint_of_the_difference_gradient():
-    """``"exact_sum"``: D_s^T p = −M G_d p on a jittered stencil with phase masks and carriers, so a uniform
-    pressure exerts no force anywhere (where the sum form G pushes with (p/M) Σ_j c_ij), A_s is symmetric positive
-    definite, and the projected velocity meets D_s u^{k+1} = target to the solver tolerance."""
+@pytest.mark.parametrize("rows", ["all", "gas"])
+def test_balanced_divergence_has_no_force_from_a_uniform_pressure(rows):
+    """``"exact_sum"`` / ``"exact_sum_gas"``: D_b = D + diag(b) has zero column sums on the balanced rows, with the
+    phase masks (m_jk ≠ m_kj at the interface) and carriers, so a uniform pressure exerts no force there (the
+    unbalanced adjoint G pushes with (p/M)(t_k + s_k)); −D_b^T is the gradient's transpose; A_b is symmetric
+    positive definite with its exact diagonal; and the projected velocity meets D_b u^{k+1} = target to the solver
+    tolerance."""
     _, pairs, c = _cloud(seed=9)
-    op = _operator(pairs, c, carriers=False)
+    base = _operator(pairs, c)
     n = c["rho"].shape[0]
+    on = jnp.ones(n, bool) if rows == "all" else c["gas"]
+    op = proj.balanced(base, on)
     rng = np.random.default_rng(10)
     p = jnp.asarray(rng.normal(size=n))
-    u0 = jnp.zeros((2, n))
-    (dt_p,) = jax.linear_transpose(lambda v: proj.divergence_sum(op, v), u0)(p)
-    np.testing.assert_allclose(np.asarray(-proj.gradient_difference(op, p)), np.asarray(dt_p), rtol=1e-11,
-                               atol=1e-12)
+    (dt_p,) = jax.linear_transpose(lambda v: proj.divergence(op, v), jnp.zeros((2, n)))(p)
+    np.testing.assert_allclose(np.asarray(-proj.gradient(op, p)), np.asarray(dt_p), rtol=1e-11, atol=1e-12)
     uniform = jnp.full(n, 1000.0)
-    # with the phase masks a gas row next to the liquid still counts the liquid row that does not count it:
-    # a uniform pressure pushes there (m_jk ≠ m_kj), and only there; with symmetric masks nowhere
-    interface = np.asarray(jnp.any(op.rx != op.cx, axis=1))
-    assert interface.any()
-    push = np.asarray(jnp.max(jnp.abs(proj.gradient_difference(op, uniform)), axis=0))
-    assert push[~interface].max() < 1e-9 and push[interface].max() > 1.0
-    sym = _operator(pairs, c, phase_rows=False, carriers=False)
-    assert float(jnp.max(jnp.abs(proj.gradient_difference(sym, uniform)))) < 1e-9
-    assert float(jnp.max(jnp.abs(proj.gradient(sym, uniform)))) > 1.0  # the sum form does push (jittered)
+    push = np.asarray(jnp.max(jnp.abs(proj.gradient(op, uniform)), axis=0))
+    push0 = np.asarray(jnp.max(jnp.abs(proj.gradient(base, uniform)), axis=0))
+    balanced_rows = np.asarray(on)
+    assert push[balanced_rows].max() < 1e-9 and push0[balanced_rows].max() > 1.0
+    np.testing.assert_array_equal(push[~balanced_rows], push0[~balanced_rows])
 
     dt = 0.5 / 100.0
     u_star = jnp.where(c["fluid"], jnp.asarray(rng.normal(size=(2, n))), 0.0)
     extra = jnp.asarray(rng.normal(size=n))
-    source = -proj.divergence_sum(op, u_star) + extra
+    source = -proj.divergence(op, u_star) + extra
     system = proj.assemble(op, c["member"], c["dirichlet"], c["kappa"], source, jnp.zeros(n), dt)
-    kdt = system.kappa_dt2
-    apply_fn = lambda pp: proj.apply_sum(op, pp, kdt)  # noqa: E731
-    rows = np.asarray(system.unknown)
-    basis = np.eye(n)[:, rows]
-    a = np.stack([np.asarray(apply_fn(jnp.asarray(b)))[rows] for b in basis.T], axis=1)
-    np.testing.assert_allclose(a, a.T, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+    a = _dense(system, n)
+    np.testing.assert_allclose(a, a.T, atol=1e-13)
     assert np.linalg.eigvalsh(0.5 * (a + a.T)).min() > 0
     opts = SolverOptions(tol=1e-12, max_iters=2000, preconditioner="none", density_tol=0.0)
-    sol = proj.solve(system, jnp.zeros(n), opts, None, apply_fn, symmetric_apply=True)
+    sol = proj.solve(system, jnp.zeros(n), opts)
     assert bool(sol.converged)
-    u_new = u_star - dt * proj.acceleration(op, sol.p, difference=True)
-    res = c["kappa"] * sol.p / dt + proj.divergence_sum(op, u_new) - extra
-    assert np.max(np.abs(np.asarray(res)[rows])) < 1e-9 * float(jnp.max(jnp.abs(source)))
+    u_new = u_star - dt * proj.acceleration(op, sol.p)
+    res = c["kappa"] * sol.p / dt + proj.gather_rows(op, proj.divergence(op, u_new) - extra)
+    assert np.max(np.abs(np.asarray(res)[np.asarray(system.unknown)])) < 1e-9 * float(jnp.max(jnp.abs(source)))
