@@ -144,6 +144,12 @@ class Scheme:
             particles carry no pressure and have no row.
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
+        gas_speed_limit: with ``multiphase``, a Mach-number cap M on gas particles: after the projection a gas
+            particle faster than M·Cs_gas is slowed to that speed along its own direction (0, the default: off).
+            The gas's equation of state in the PPE is the linear acoustic one, valid for M ≪ 1; gas escaping from
+            a closing film through a narrowing gap is choked at M = 1 at the throat. Without the cap the escaping
+            gas of the liquid impact accelerates from under 150 m/s to 600–1000 m/s in one step at the film's
+            closure (the run stops); the momentum the cap removes is that of the gas (ρ_g/ρ_l = 1.2e-3).
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -184,6 +190,7 @@ class Scheme:
     interface_source: Literal["all", "phase"] = "all"
     projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_sum_gas", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
+    gas_speed_limit: float = 0.0
     projection_dummies: Literal["anchor", "none"] = "anchor"
 
     def validate(self) -> None:
@@ -197,6 +204,7 @@ class Scheme:
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
         _check_choice("scheme.projection", self.projection, ("mps", "exact", "exact_difference", "exact_sum",
                                                                      "exact_sum_gas", "exact_mps"))
+        _check_range("scheme.gas_speed_limit", self.gas_speed_limit, 0.0, 1e3)
         _check_choice("scheme.projection_dummies", self.projection_dummies, ("anchor", "none"))
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)

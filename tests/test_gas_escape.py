@@ -75,6 +75,29 @@ def test_adaptive_run_keeps_the_courant_number_and_reaches_t_end():
     assert cfg.run.t_end - 0.5 * sim.dt <= t[-1] < cfg.run.t_end + 0.5 * sim.dt  # stops on reaching t_end
 
 
+def test_gas_speed_limit_slows_only_the_gas_particles_above_the_cap():
+    """One step of the piston struck at 1 m/s, with and without a cap of M = 1e-4 (0.034 m/s at Cs_gas = 340 m/s):
+    the same pressure and liquid velocities (the cap acts after the projection), and each gas velocity is the
+    uncapped one times min(1, M Cs_gas/|u|): direction kept, speed at most the cap."""
+    from jcmps.step import step
+
+    base = ["l0=0.01", "params.v0=1.0", "run.output_interval=0"]
+    free = Simulation(load_config("piston", base))
+    capped = Simulation(load_config("piston", base + ["scheme.gas_speed_limit=1e-4"]))
+    s0, _ = step(free.state, free.physics, free.model)
+    s1, _ = step(capped.state, capped.physics, capped.model)
+    gas = (np.asarray(s0.phase) == 1) & (np.asarray(s0.kind) == 0)
+    cap = 1e-4 * float(free.physics.cs[1])
+    np.testing.assert_array_equal(np.asarray(s1.p), np.asarray(s0.p))
+    np.testing.assert_array_equal(np.asarray(s1.vel)[:, ~gas], np.asarray(s0.vel)[:, ~gas])
+    u0 = np.asarray(s0.vel)[:, gas]
+    speed = np.hypot(*u0)
+    assert (speed > cap).sum() > 10 and (speed < cap).sum() > 0  # the cap acts on some gas particles, not all
+    np.testing.assert_allclose(np.asarray(s1.vel)[:, gas], u0 * np.minimum(1.0, cap / speed), rtol=1e-12, atol=0)
+    with pytest.raises(ConfigError, match="scheme.gas_speed_limit"):
+        load_config("piston", ["scheme.gas_speed_limit=-1"])
+
+
 def test_gas_escape_options_reject_bad_values():
     for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0"):
         with pytest.raises(ConfigError):

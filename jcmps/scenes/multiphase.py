@@ -38,13 +38,18 @@ MULTIPHASE = {"multiphase": True, "clip_negative_pressure": False, "gradient": "
 TWO_LAYER = {**MULTIPHASE, "gradient": "standard", "gradient_offset": "fluid", "shifting": 0.01,
              "shifting_phases": "gas", "closed_compatibility": True}
 
-# The liquid impact (measured, see README "Escaping gas"): with MULTIPHASE the liquid front reads the gas it moves
-# towards as its own compression and is pushed into the gas from step 1 (stop at step 204, before the impact). With
-# liquid rows measuring their own phase (interface_source "phase") plus the four escaping-gas switches of the plate
-# (split standard gradient, volume-weighted free-surface test, mixture κ, adaptive Δt) the gas run completes its
-# 0.012 s; the same scheme in void gives the centre peak 1.21 ρ_l c_l V (MULTIPHASE: 1.20).
-LIQUID_IMPACT = {**MULTIPHASE, "interface_source": "phase", "gradient": "standard", "surface_gas_volume": True,
-                 "mixture_kappa": True, "adaptive_dt": 0.2}
+# Gas that must escape (measured, see README "Escaping gas"): the four escaping-gas switches (split standard
+# gradient, volume-weighted free-surface test, mixture κ, adaptive Δt) and the Mach-1 cap on gas particles. Without
+# the cap the gas squeezed out of the closing film jumps from under 150 m/s to 600-1000 m/s in one step and the run
+# stops (liquid impact: 3 of 3 c_l draws at l0 = 4 mm; plate with air: 3 and 4 m/s).
+ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True, "mixture_kappa": True,
+                "adaptive_dt": 0.2, "gas_speed_limit": 1.0}
+
+# The liquid impact: with MULTIPHASE the liquid front reads the gas it moves towards as its own compression and is
+# pushed into the gas from step 1 (stop at step 204, before the impact). Liquid rows measure their own phase
+# (interface_source "phase"), with the escaping-gas switches; the same scheme in void gives the centre peak
+# 1.21 ρ_l c_l V (MULTIPHASE: 1.20).
+LIQUID_IMPACT = {**ESCAPING_GAS, "interface_source": "phase"}
 
 
 def _ecs_bounds(p) -> tuple[float, float]:
@@ -286,5 +291,8 @@ register(
         RunOptions(t_end=0.012, courant=0.5, output_interval=0.001, chunk_steps=50),
         "liquid body with a curved front hitting a wall through gas (gas=false: in void); peak vs rho_l c_l V",
         LIQUID_IMPACT,
+        # at the film's closure gas particles read 2.43-2.62 n0 for 0-7 steps and separate again (three c_l draws
+        # at l0 = 4 mm, measured with the guard off); a collapse jumps past 7 n0 in one step
+        solver={"max_n_ratio": 3.0},
     )
 )

@@ -28,7 +28,7 @@ from ..particles import FLUID
 from ..probes import Probe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
-from .multiphase import MULTIPHASE, LiquidGasParams, _assemble, _ecs_bounds, _layer, _phases
+from .multiphase import ESCAPING_GAS, LiquidGasParams, _assemble, _ecs_bounds, _layer, _phases
 
 FLUID_CLEARANCE = 0.75  # fluid closer than this many l0 to a body's surface is removed when the body is placed
 
@@ -259,6 +259,6 @@ register(
     SceneSpec(
         "plate_drop", PlateParams, build_plate,
         RunOptions(t_end=0.02, courant=0.5, output_interval=0.002, chunk_steps=100),
-        "flat plate falling onto flat water, with the air cushion (air=true) or in void", MULTIPHASE,
+        "flat plate falling onto flat water, with the air cushion (air=true) or in void", ESCAPING_GAS,
     )
 )
