@@ -59,7 +59,7 @@ def test_picture_script(tmp_path):
     assert info["status"] == "complete" and info["snapshot"] is not None
     assert (tmp_path / "ko.png").stat().st_size > 5_000 and (tmp_path / "ko_probes.png").exists()
     assert (tmp_path / "ko.h5").exists() and (tmp_path / "ko.xmf").exists()
-    # the plate with air stops before contact (known): the script still draws the last good state
+    # the plate with air (it may stop: the script then draws the last good state)
     info, err = _picture(tmp_path, str(ROOT / "examples" / "plate_drop_air.toml"), "--set", "l0=0.01",
                          "--field", "phase", "--out", "air.png")
     if info["status"] != "complete":
