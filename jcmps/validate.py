@@ -38,7 +38,9 @@
   tap) with the ratio of the measured tap mean to it (``cp_taps_over_wagner_composite``).
 * ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
   air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
-  exponent, the cushion pressure against the no-escape energy bound, and the plate's momentum balance.
+  exponent, the cushion pressure (the mean pressure of the gas under the plate, region ``cushion``; the plate's
+  own peak includes the water's impact once the air has escaped) against the no-escape energy bound, and the
+  plate's momentum balance.
 * ``dambreak_lobovsky``: far-wall sensors 1 and 2 against the measured run of Lobovsky et al. (2014): peak p*
   and its time t* (raw probe signal), and the fraction of the sensor-2 history inside the measured 2.5–97.5 %
   band, t* ∈ [2, 6], both for the raw signal and for a centred moving average over Δt* = 0.02 (3.5 ms at
@@ -574,7 +576,10 @@ def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float 
         if air:
             p_atm = prm.rho_gas * prm.cs_gas**2 / 1.4
             h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, p_atm, 1.4, prm.gravity)
-            row.update({"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min})
+            # the cushion's own pressure: the mean over the gas particles under the plate
+            _, p_cushion = res.probe("cushion")
+            cushion = float(np.max(p_cushion)) if len(p_cushion) else float("nan")
+            row.update({"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min, "cushion_peak_pa": cushion})
         runs.append(row)
         if out_dir and speed == PLATE_SPEEDS[1]:
             b = res.body("plate")
@@ -590,7 +595,8 @@ def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float 
     same = next(r for r in with_air if r["speed"] == void["speed"])
     balance = max(r["momentum_balance_error"] for r in runs)
     passed = bool(all(r["stopped"] is None for r in runs) and same["peak_pa"] < void["peak_pa"]
-                  and same["peak_pa"] < same["acoustic_pa"] and all(r["peak_pa"] <= r["cushion_bound_pa"] for r in done)
+                  and same["peak_pa"] < same["acoustic_pa"]
+                  and all(r["cushion_peak_pa"] <= r["cushion_bound_pa"] for r in done)
                   and balance <= tolerance)
     return {
         "metric": "plate momentum balance: |M dV - sum (M g + F) dt| / |sum (M g + F) dt|, worst run",

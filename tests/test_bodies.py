@@ -211,6 +211,21 @@ def test_plate_momentum_balance_through_an_impact():
     assert balance < 1e-9
 
 
+def test_plate_cushion_region_holds_the_gas_under_the_plate():
+    """The ``cushion`` region of the plate with air: the gas particles below the plate's lower face and above the
+    still water, over its width (gap/l0 rows of B/l0 particles, give or take the lattice's edges)."""
+    sim = Simulation(load_config("plate_drop", ["l0=0.01", "run.progress=false"]))
+    (region,) = sim.setup.regions
+    prm = sim.config.params
+    pos, kind, phase = (np.asarray(a) for a in (sim.state.pos, sim.state.kind, sim.state.phase))
+    inside = ((pos[0] >= region.x0) & (pos[0] <= region.x1) & (pos[1] >= region.y0) & (pos[1] <= region.y1)
+              & (kind == 0))
+    assert region.name == "cushion" and region.phase == 1  # the liquid's top rows inside the box do not count
+    expect = (prm.plate_width / prm.l0) * (prm.gap / prm.l0)
+    assert abs(int(np.sum(inside & (phase == 1))) - expect) <= prm.plate_width / prm.l0 + prm.gap / prm.l0 + 1
+    assert not Simulation(load_config("plate_drop", ["air=false", "l0=0.01"])).setup.regions
+
+
 def test_cushion_bound_energy_balance():
     mass, speed, gap, width, p_atm = 20.0, 3.0, 0.02, 0.2, 1.0e5
     h, p = cushion_bound(mass, speed, gap, width, p_atm, 1.4, 0.0)

@@ -25,7 +25,7 @@ from .. import bodies
 from ..bodies import BodyMotion
 from ..config import ConfigError, Phase, RunOptions
 from ..particles import FLUID
-from ..probes import Probe
+from ..probes import Probe, RegionProbe
 from . import geometry
 from .base import SceneSetup, SceneSpec, param, positive, register
 from .multiphase import ESCAPING_GAS, LiquidGasParams, _assemble, _ecs_bounds, _layer, _phases
@@ -235,10 +235,13 @@ def build_plate(p: PlateParams) -> SceneSetup:
     motion = _motion("plate", "free", p.mass, -p.speed)
     pos, kind, phase, vel, body, normal = place_bodies(pos, kind, phase, vel, p.l0, [(vertices, motion)])
     probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "plate_")
+    # the cushion: the gas under the plate, between the still-water level and the plate's initial lower face (the
+    # plate itself fills the box from above while it has fallen less than its thickness)
+    regions = (RegionProbe("cushion", x0, p.depth - 2 * p.l0, x0 + p.plate_width, y0, 1),) if p.air else ()
     lower, upper = geometry.domain(p.tank_width, height, p.l0, headroom=0.5 * p.tank_width)
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(liquid, gas) if p.air else (liquid,),
-        probes=probes, lower=lower, upper=upper, u_ref=p.speed, gravity=(0.0, -p.gravity),
+        probes=probes, regions=regions, lower=lower, upper=upper, u_ref=p.speed, gravity=(0.0, -p.gravity),
         dt_max=p.acoustic_courant * p.l0 / p.cs_liquid, body=body, normal=normal, bodies=(motion,),
         ecs_bounds=_ecs_bounds(p),
         scales={"acoustic": p.rho_liquid * p.cs_liquid * p.speed, "V": p.speed, "gap": p.gap,
