@@ -148,7 +148,7 @@ class Scheme:
             particle faster than M·Cs_gas is slowed to that speed along its own direction (0, the default: off).
             The gas's equation of state in the PPE is the linear acoustic one, valid for M ≪ 1; gas escaping from
             a closing film through a narrowing gap is choked at M = 1 at the throat. Without the cap the escaping
-            gas of the liquid impact accelerates from under 150 m/s to 600–1000 m/s in one step at the film's
+            gas of the liquid impact accelerates from under 150 m/s to 490–1010 m/s in one step at the film's
             closure (the run stops); the momentum the cap removes is that of the gas (ρ_g/ρ_l = 1.2e-3).
     """
 

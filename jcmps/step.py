@@ -437,9 +437,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     vel_new = jnp.where(fluid, vel_star - dt * accel, vel)
     if sch.multiphase and sch.gas_speed_limit > 0:
         # a gas particle moves at most gas_speed_limit × its sound speed (choked escape: |u| ≤ c_g at the throat)
-        speed_now = jnp.sqrt(jnp.sum(vel_new**2, axis=0))
+        # (the square root taken above the cap only: a particle at rest keeps a finite derivative)
+        sq = jnp.sum(vel_new**2, axis=0)
         cap = sch.gas_speed_limit * phys.cs[phase]
-        vel_new = jnp.where(gas & (speed_now > cap), vel_new * (cap / jnp.maximum(speed_now, 1e-300)), vel_new)
+        over = gas & (sq > cap**2)
+        vel_new = vel_new * jnp.where(over, cap / jnp.sqrt(jnp.where(over, sq, cap**2)), 1.0)
 
     # 7. collision
     if sch.collision:

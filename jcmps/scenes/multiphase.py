@@ -40,7 +40,7 @@ TWO_LAYER = {**MULTIPHASE, "gradient": "standard", "gradient_offset": "fluid", "
 
 # Gas that must escape (measured, see README "Escaping gas"): the four escaping-gas switches (split standard
 # gradient, volume-weighted free-surface test, mixture κ, adaptive Δt) and the Mach-1 cap on gas particles. Without
-# the cap the gas squeezed out of the closing film jumps from under 150 m/s to 600-1000 m/s in one step and the run
+# the cap the gas squeezed out of the closing film jumps from under 150 m/s to 490-1010 m/s in one step and the run
 # stops (liquid impact: 3 of 3 c_l draws at l0 = 4 mm; plate with air: 3 and 4 m/s).
 ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True, "mixture_kappa": True,
                 "adaptive_dt": 0.2, "gas_speed_limit": 1.0}
