@@ -137,6 +137,11 @@ class Scheme:
             its wall particle's pressure in G and its divergence row is added to that wall row's (A = E^T D W D^T E,
             E the copy to dummies), so that a uniform pressure exerts no force next to a wall; ``"none"``: dummy
             particles carry no pressure and have no row.
+        wall_source: the HS source of a body's wall rows: ``"full"`` (the default: every pair's relative velocity)
+            or ``"slip"``: the source in the frame that slides along the wall with the mean tangential slip of the
+            wall particle's fluid neighbours (``jcmps.operators.dndt_hs_slip``), so that fluid sliding past a wall
+            particle whose kernel is partly dry (a wetting front) does not count as compression; tank walls (no
+            normal) keep the full source. Needs source = "hs" and projection = "mps" (not interface_source = "phase").
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
     """
@@ -180,6 +185,7 @@ class Scheme:
     projection: Literal["mps", "exact", "exact_difference", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
     projection_dummies: Literal["anchor", "none"] = "anchor"
+    wall_source: Literal["full", "slip"] = "full"
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -192,6 +198,11 @@ class Scheme:
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
         _check_choice("scheme.projection", self.projection, ("mps", "exact", "exact_difference", "exact_mps"))
         _check_choice("scheme.projection_dummies", self.projection_dummies, ("anchor", "none"))
+        _check_choice("scheme.wall_source", self.wall_source, ("full", "slip"))
+        if self.wall_source == "slip" and (self.source != "hs" or self.projection != "mps"
+                                           or (self.multiphase and self.interface_source == "phase")):
+            raise ConfigError("scheme.wall_source = \"slip\" needs scheme.source = \"hs\", scheme.projection = "
+                              "\"mps\" and not scheme.interface_source = \"phase\"")
         _check_choice("scheme.shifting_phases", self.shifting_phases, ("gas", "fluid"))
         _check_range("scheme.shifting", self.shifting, 0.0, 1.0)
         _check_range("scheme.shifting_max", self.shifting_max, 0.0, 1.0)

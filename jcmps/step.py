@@ -6,6 +6,7 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 2. geometry:          r* = r^k + Δt u'; neighbour list and pair geometry at r*
 3. viscosity:         u* = u' + Δt ν ⟨∇²u^k⟩                           (standard Laplacian, no-slip walls)
 4. source:            S = (s/n0)(Dn/Dt)*[u*] + ECS[n*, (Dn/Dt)[u^k]]   (or the standard γ(n* − n0)/(n0 Δt))
+                      (``scheme.wall_source = "slip"``: body wall rows take Dn/Dt in the frame sliding with their fluid)
 5. PPE:               −⟨∇·((1/ρ)∇p)⟩ + κ p/Δt² = S/Δt + κ p^k/Δt²,  p = 0 on the free surface
 6. projection:        u^{k+1} = u* − Δt⟨(1/ρ)∇p^{k+1}⟩                 (standard or symmetric gradient, optional GC;
                       multiphase: pair density 2/(ρ̃_i + ρ̃_j) inside the sum, as in the PPE Laplacian);
@@ -332,6 +333,18 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         else:
             dndt_star = ops.map_rows(lambda pb: ops.dndt_hs(pb, vel_star, model.re_ppe, None), pos_star, nl.idx)
             dndt_now = geo["dndt_now"] if sch.ecs else None
+            if sch.wall_source == "slip":  # body wall rows: Dn/Dt in the frame sliding with their fluid
+                ds = jnp.hypot(state.normal[0], state.normal[1])
+                wall_rows = (kind == WALL) & (ds > 0)
+                t_w = jnp.where(wall_rows, jnp.stack([-state.normal[1], state.normal[0]]) / jnp.where(ds > 0, ds, 1.0),
+                                0.0)
+                dn_w = ops.map_rows(lambda pb: ops.dndt_hs_slip(pb, vel_star, model.re_ppe, t_w, fluid), pos_star,
+                                    nl.idx)
+                dndt_star = jnp.where(wall_rows, dn_w, dndt_star)
+                if dndt_now is not None:
+                    dn_now = ops.map_rows(lambda pb: ops.dndt_hs_slip(pb, vel, model.re_ppe, t_w, fluid), pos_star,
+                                          nl.idx)
+                    dndt_now = jnp.where(wall_rows, dn_now, dndt_now)
             n_src = n_ppe
         if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
             dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
