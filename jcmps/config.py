@@ -155,6 +155,10 @@ class Scheme:
             a closing film through a narrowing gap is choked at M = 1 at the throat. Without the cap the escaping
             gas of the liquid impact accelerates from under 150 m/s to 490–1010 m/s in one step at the film's
             closure (the run stops); the momentum the cap removes is that of the gas (ρ_g/ρ_l = 1.2e-3).
+        drop_gas_in_walls: with ``multiphase``, a gas particle nearer than l0 to a dummy particle (it has crossed a
+            wall's particle layer, into a body or behind a tank wall) is deactivated and counted with the particles
+            that left the domain (default off). Measured: in the plate drop at 4 m/s a gas particle trapped between
+            the plate's dummy layers bounced at ±270 m/s, step after step, until the pile-up guard stopped the run.
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -196,6 +200,7 @@ class Scheme:
     projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_sum_gas", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
     gas_speed_limit: float = 0.0
+    drop_gas_in_walls: bool = False
     projection_dummies: Literal["anchor", "none"] = "anchor"
     wall_source: Literal["full", "slip"] = "full"
 

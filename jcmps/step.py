@@ -484,6 +484,11 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         delta = mp.shift(pairs, model.re_n, model.n0_n, model.l0, active, sch.shifting, sch.shifting_max)
         pos_new = pos_new + jnp.where(shifted, delta, 0.0)
     left = fluid & ~neighbors.inside(pos_new, model.grid)
+    if sch.multiphase and sch.drop_gas_in_walls:
+        # a gas particle within l0 of a dummy particle has crossed a wall's particle layer (into a body or behind
+        # a tank wall): it has left the fluid, like a particle that leaves the domain
+        in_wall = jnp.any(pairs.valid & (pairs.r < model.l0) & (kind[pairs.j] == DUMMY), axis=1)
+        left = left | (fluid & gas & in_wall)
     kind_new = jnp.where(left, INACTIVE, kind)
     fluid_new = kind_new == FLUID
     vel_new = jnp.where(left, 0.0, vel_new)

@@ -98,6 +98,34 @@ def test_gas_speed_limit_slows_only_the_gas_particles_above_the_cap():
         load_config("piston", ["scheme.gas_speed_limit=-1"])
 
 
+def test_a_gas_particle_inside_a_wall_layer_leaves_the_fluid():
+    """``scheme.drop_gas_in_walls``: a gas particle moved to 0.4 l0 from a dummy particle (inside the channel's
+    wall layers) is deactivated in the next step and counted with the particles that left; no other particle changes
+    kind; without the option it stays a fluid particle."""
+    from jcmps.particles import DUMMY, FLUID, INACTIVE
+    from jcmps.step import step
+
+    base = ["l0=0.01", "run.output_interval=0"]
+    results = {}
+    for on in (False, True):
+        sim = Simulation(load_config("piston", base + [f"scheme.drop_gas_in_walls={str(on).lower()}"]))
+        st = sim.state
+        kind, phase, pos = np.asarray(st.kind), np.asarray(st.phase), np.asarray(st.pos)
+        dummy = np.nonzero(kind == DUMMY)[0][0]
+        gas = np.nonzero((kind == FLUID) & (phase == 1))[0][0]
+        pos = pos.copy()
+        pos[:, gas] = pos[:, dummy] + np.array([0.4 * sim.setup.l0, 0.0])
+        st = st._replace(pos=jnp.asarray(pos))
+        new, _ = step(st, sim.physics, sim.model)
+        results[on] = (np.asarray(new.kind), int(new.n_left), gas, kind)
+    kind_off, left_off, gas, kind0 = results[False]
+    kind_on, left_on, _, _ = results[True]
+    assert kind_off[gas] == FLUID and left_off == 0
+    assert kind_on[gas] == INACTIVE and left_on == 1
+    others = np.arange(kind0.size) != gas
+    np.testing.assert_array_equal(kind_on[others], kind0[others])
+
+
 def test_gas_escape_options_reject_bad_values():
     for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0"):
         with pytest.raises(ConfigError):
@@ -239,8 +267,8 @@ def test_liquid_impact_with_gas_runs_through_and_cushions():
     Claims on an ensemble of three draws of c_l (relative 1e-5), since one run is a chaotic draw (README,
     "Findings"): with the Mach-1 cap on the gas every draw completes (without it c_l = 100 m/s stopped at step 231),
     and at least two are cushioned below half the no-gas peak (measured 149 and 98 kPa; the third, c_l = 100 m/s,
-    swings from −1.13 to +1.16 MPa over four steps when the last gas leaves the film at the cap, then holds
-    130 kPa)."""
+    peaks at 353 kPa in one step at the film's closure; before gas crossing a wall layer was dropped, it swung from
+    −1.13 to +1.16 MPa over four steps)."""
 
     base = ["l0=0.008", "run.progress=false"]
     no_gas = Simulation(load_config("liquid_impact", base + ["gas=false"]))

@@ -41,9 +41,11 @@ TWO_LAYER = {**MULTIPHASE, "gradient": "standard", "gradient_offset": "fluid", "
 # Gas that must escape (measured, see README "Escaping gas"): the four escaping-gas switches (split standard
 # gradient, volume-weighted free-surface test, mixture κ, adaptive Δt) and the Mach-1 cap on gas particles. Without
 # the cap the gas squeezed out of the closing film jumps from under 150 m/s to 490-1010 m/s in one step and the run
-# stops (liquid impact: 3 of 3 c_l draws at l0 = 4 mm; plate with air: 3 and 4 m/s).
+# stops (liquid impact: 3 of 3 c_l draws at l0 = 4 mm; plate with air: 3 and 4 m/s). A gas particle that crosses a
+# wall's particle layer is dropped (the 4 m/s plate: one bounced between the plate's dummy layers until the
+# pile-up guard stopped the run).
 ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True, "mixture_kappa": True,
-                "adaptive_dt": 0.2, "gas_speed_limit": 1.0}
+                "adaptive_dt": 0.2, "gas_speed_limit": 1.0, "drop_gas_in_walls": True}
 
 # The liquid impact: with MULTIPHASE the liquid front reads the gas it moves towards as its own compression and is
 # pushed into the gas from step 1 (stop at step 204, before the impact). Liquid rows measure their own phase
