@@ -22,7 +22,6 @@ replaced by their results; median of repeated calls). No timed assertions.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import statistics
 import os
@@ -68,17 +67,6 @@ def package_run(pkg, k: int, state_np, phys_np, steps: int):
     return (lambda: step_mod.run_chunk(state, phys, model, steps)), model, compile_s
 
 
-@contextlib.contextmanager
-def replaced(pkg, build, solve):
-    """Let ``pkg.step.step`` see ``build`` and ``solve`` as its ``neighbors.build`` and ``ppe.solve``."""
-    saved = pkg.neighbors.build, pkg.ppe.solve
-    pkg.neighbors.build, pkg.ppe.solve = build, solve
-    try:
-        yield
-    finally:
-        pkg.neighbors.build, pkg.ppe.solve = saved
-
-
 def cpu_ms(fn, *args, repeats: int = 7) -> float:
     """Median process CPU time [ms] of ``fn(*args)`` after one untimed (compiling) call."""
     jax.block_until_ready(fn(*args))
@@ -93,22 +81,7 @@ def cpu_ms(fn, *args, repeats: int = 7) -> float:
 def phase_split(pkg, state, phys, model) -> dict:
     """CPU ms of the neighbour build, the operators (the rest of ``step``) and the PPE solve of one step."""
     real_build, real_solve = pkg.neighbors.build, pkg.ppe.solve
-    seen = {}
-
-    def capture(state, phys):
-        def build(pos, active, grid, radius, *a, **k):
-            seen["build"] = (pos, active)
-            return real_build(pos, active, grid, radius, *a, **k)
-
-        def solve(system, j, p_guess, opts, *a):
-            seen["solve"] = (system, j, p_guess, *a)
-            return real_solve(system, j, p_guess, opts, *a)
-
-        with replaced(pkg, build, solve):
-            pkg.step.step(state, phys, model)
-        return seen["build"] + seen["solve"]
-
-    pos, active, system, j, p_guess, *rest = jax.jit(capture)(state, phys)
+    pos, active, system, j, p_guess, *rest = bench.phase_inputs(state, phys, model, pkg)
     build = jax.jit(lambda p, a: real_build(p, a, model.grid, model.re_max))
     solve = jax.jit(lambda s, jj, g, *r: real_solve(s, jj, g, model.solver, *r[:1], model.grid.shape))
     nl = build(pos, active)
@@ -121,7 +94,7 @@ def phase_split(pkg, state, phys, model) -> dict:
             out["system"] = system
             return sol
 
-        with replaced(pkg, lambda *_, **__: nl, solve_stub):
+        with bench.replaced(lambda *_, **__: nl, solve_stub, pkg):
             new, rec = pkg.step.step(state, phys, model)
         return new, rec, out["system"]
 

@@ -208,22 +208,23 @@ def cold_model(model: Model) -> Model:
 
 
 @contextlib.contextmanager
-def replaced(build, solve):
-    """Let ``jcmps.step.step`` see ``build`` and ``solve`` as ``neighbors.build`` and ``ppe.solve``."""
-    saved = neighbors.build, ppe.solve
-    neighbors.build, ppe.solve = build, solve
+def replaced(build, solve, pkg=jcmps):
+    """Let ``pkg.step.step`` see ``build`` and ``solve`` as its ``neighbors.build`` and ``ppe.solve`` (``pkg``: this
+    checkout's package, or another revision's copy, ``benchmarks/kernels_ab.py``)."""
+    saved = pkg.neighbors.build, pkg.ppe.solve
+    pkg.neighbors.build, pkg.ppe.solve = build, solve
     try:
         yield
     finally:
-        neighbors.build, ppe.solve = saved
+        pkg.neighbors.build, pkg.ppe.solve = saved
 
 
-def phase_inputs(state, phys, model: Model):
-    """The arguments that ``step`` passes to ``neighbors.build`` and ``ppe.solve`` on this state.
+def phase_inputs(state, phys, model: Model, pkg=jcmps):
+    """The arguments that ``pkg.step.step`` passes to ``neighbors.build`` and ``ppe.solve`` on this state.
 
     Returns (pos_star, active, system, j, p_guess, cell coordinates, grid shape) as concrete arrays.
     """
-    real_build, real_solve = neighbors.build, ppe.solve
+    real_build, real_solve = pkg.neighbors.build, pkg.ppe.solve
 
     def run(state, phys):
         seen = {}
@@ -236,8 +237,8 @@ def phase_inputs(state, phys, model: Model):
             seen["solve"] = (system, j, p_guess, *args)
             return real_solve(system, j, p_guess, opts, *args)
 
-        with replaced(build, solve):
-            step(state, phys, model)
+        with replaced(build, solve, pkg):
+            pkg.step.step(state, phys, model)
         if set(seen) != {"build", "solve"}:
             raise RuntimeError("jcmps.step.step no longer calls neighbors.build and ppe.solve: update the split")
         return seen["build"] + seen["solve"]
