@@ -288,3 +288,33 @@ def test_liquid_impact_with_gas_runs_through_and_cushions():
         peaks.append(float(np.max(res.probe("wall_0")[1])))
     assert not stops, stops
     assert sum(p < 0.5 * peak_no_gas for p in peaks) >= 2, peaks
+
+
+@pytest.mark.slow
+def test_air_filled_dam_break_runs_its_second_and_loads_the_wall_like_the_experiment():
+    """The ``dam_break_air`` scene's scheme at l0 = 2 cm (tank 1.62 m, a whole number of l0): the run completes
+    its 1 s through the impact on the far wall and the run-up; no water is lost, under 5 % of the air leaves
+    (dropped where it crossed a wall layer, or out of the open top; measured 3.5 %), the water's area stays within
+    5 % (measured +2.7 %: the n-based area of liquid particles beside gas), and the sensor-2 peak is within 25 % of
+    the median peak of Lobovsky et al.'s repeated runs (1.87 ρgH; measured 0.89 of it). Without the gas shift the
+    run stopped at t = 0.14 s (a gas particle kicked to 305 m/s)."""
+    from jcmps import data
+
+    try:
+        band = data.lobovsky_sensor2_band()
+    except data.DataMissing as e:
+        pytest.fail(f"reference data missing: {e}")
+    sim = Simulation(load_config("dam_break_air", ["l0=0.02", "tank_width=1.62", "run.progress=false",
+                                                   "run.output_interval=0"]))
+    res = sim.run()  # a numerical stop raises SimulationError and fails the test with its message
+    assert res.records.time[-1] > 0.99 * sim.config.run.t_end
+    liquid0, liquid1 = res.phase_count("liquid")[1][[0, -1]]
+    gas0, gas1 = res.phase_count("gas")[1][[0, -1]]
+    assert liquid1 == liquid0
+    assert gas1 >= 0.95 * gas0, (gas0, gas1)
+    area = res.phase_area("liquid")[1]
+    assert abs(area[-1] / area[0] - 1) < 0.05
+    prm = sim.config.params
+    rho_g_h = prm.rho_liquid * prm.gravity * prm.column_height
+    peak = float(np.max(res.probe("sensor2")[1])) / rho_g_h
+    assert peak == pytest.approx(float(np.max(band[:, 2])), rel=0.25)

@@ -47,6 +47,13 @@ TWO_LAYER = {**MULTIPHASE, "gradient": "standard", "gradient_offset": "fluid", "
 ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True, "mixture_kappa": True,
                 "adaptive_dt": 0.2, "gas_speed_limit": 1.0, "drop_gas_in_walls": True}
 
+# The air-filled dam break (measured, see README "Escaping gas"): the escaping-gas switches alone stop it at 0.14 s
+# (l0 = 2 cm; 0.19 s at 1 cm): gas particles pair up (0.3-0.4 l0 apart) and leave holes that the free-surface test
+# takes for void, p = 0 rows inside the gas; a pair's repulsion then kicks a gas particle from under 10 m/s to
+# 90-340 m/s in one step. A Fickian shift of the gas (alpha = 0.2, at most 0.3 l0 per step) keeps it evenly spread:
+# at l0 = 2 cm the run completes 1 s (two c_g draws), at 1 cm it reaches 0.54 s.
+DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting_phases": "gas"}
+
 # The liquid impact: with MULTIPHASE the liquid front reads the gas it moves towards as its own compression and is
 # pushed into the gas from step 1 (stop at step 204, before the impact). Liquid rows measure their own phase
 # (interface_source "phase"), with the escaping-gas switches; the same scheme in void gives the centre peak
@@ -284,7 +291,7 @@ register(
     SceneSpec(
         "dam_break_air", DamBreakAirParams, build_dam_break_air,
         RunOptions(t_end=1.0, courant=0.1, output_interval=0.05),
-        "Lobovsky dam break in an air-filled tank (two phases, open top)", MULTIPHASE,
+        "Lobovsky dam break in an air-filled tank (two phases, open top)", DAM_BREAK_AIR,
     )
 )
 register(
