@@ -51,6 +51,10 @@ class Scheme:
         density_relaxation: γ_d of an extra source term γ_d s (n − n_ref)/(n0 Δt) added to HS + ECS (a mixed
             source): ECS as published scales every correction by (Dn/Dt)^k and so cannot remove a density error
             of a fluid at rest; 0 (the default) is the published scheme.
+        gas_density_relaxation: with ``multiphase``, γ_g of the same term on gas rows only,
+            γ_g s (n − n_ref)/(n0 Δt) with n_ref the gas ECS band edge (n itself inside the band, ``gas_ecs``,
+            ``gas_ecs_band``): a gas particle whose n has drifted from its EOS n0 (1 + κ_g p / s) is pulled back
+            whatever its (Dn/Dt)^k; liquid rows are unchanged; 0 (the default) is off.
         gradient: ``"symmetric"`` (p_i + p_j: antisymmetric pair forces, momentum conserving), ``"standard"``
             (p_j − p̂_i), ``"difference"`` (p_j − p_i) or ``"cmps"`` ((p_i + p_j) − (p̂_i + p̂_j), which vanishes for
             linear fields; see ``jcmps.operators.gradient``).
@@ -81,6 +85,12 @@ class Scheme:
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
         gas_ecs: with ``multiphase`` and ``ecs``, compensate gas particles only outside their EOS band (the
             paper's modified ECS); off, gas particles are pulled back to n0 like the liquid (the standard ECS).
+        gas_ecs_band: with ``gas_ecs``, whose pressures set a gas particle's band edges p̂_min, p̂_max
+            (``jcmps.multiphase.ecs_band_reference``): ``"member"`` (the default: the particle and every fluid or
+            wall neighbour within re_n, so a gas particle next to a liquid at p_l has n_max = n0 (1 + κ_g p_l / s)
+            and is never compensated below it), ``"gas"`` (the particle and its gas neighbours: the band is the
+            gas's own EOS at the gas pressures around it) or ``"self"`` (the particle's own pressure only: with
+            zero widening the band is the point n0 (1 + κ_g p_i / s) of its EOS).
         gradient_offset: with ``multiphase`` and ``gradient = "standard"`` (the split form: pair-density difference
             plus the repulsive offset (p_i − p̂_i)/ρ̃_i), which fluid particles get the offset: ``"fluid"`` (all,
             the earlier behaviour) or ``"liquid"`` (liquid particles only; gas particles keep the pure difference
@@ -168,6 +178,7 @@ class Scheme:
     hs_normalisation: Literal["lattice", "published"] = "published"
     ecs: bool = True
     density_relaxation: float = 0.0
+    gas_density_relaxation: float = 0.0
     gradient: Literal["standard", "symmetric", "difference", "cmps"] = "standard"
     gc: bool = True
     gc_det_min: float = 0.3
@@ -185,6 +196,7 @@ class Scheme:
     multiphase: bool = False
     fds: bool = True
     gas_ecs: bool = True
+    gas_ecs_band: Literal["member", "gas", "self"] = "member"
     gradient_offset: Literal["fluid", "liquid"] = "fluid"
     shifting: float = 0.0
     shifting_phases: Literal["gas", "fluid"] = "gas"
@@ -212,6 +224,7 @@ class Scheme:
         _check_choice("scheme.gradient", self.gradient, ("standard", "symmetric", "difference", "cmps"))
         _check_choice("scheme.gradient_offset", self.gradient_offset, ("fluid", "liquid"))
         _check_choice("scheme.mixture_kappa_rows", self.mixture_kappa_rows, ("fluid", "liquid"))
+        _check_choice("scheme.gas_ecs_band", self.gas_ecs_band, ("member", "gas", "self"))
         _check_choice("scheme.interface_source", self.interface_source, ("all", "phase"))
         _check_choice("scheme.projection", self.projection, ("mps", "exact", "exact_difference", "exact_sum",
                                                                      "exact_sum_gas", "exact_mps"))
@@ -230,6 +243,7 @@ class Scheme:
         _check_range("scheme.adaptive_dt_min", self.adaptive_dt_min, 0.0, 1.0, low_open=True)
         _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
         _check_range("scheme.density_relaxation", self.density_relaxation, 0.0, 1.0)
+        _check_range("scheme.gas_density_relaxation", self.gas_density_relaxation, 0.0, 1.0)
         _check_range("scheme.re_n", self.re_n, 1.0, 6.0, low_open=True)
         _check_range("scheme.re_ppe", self.re_ppe, 1.0, 6.0, low_open=True)
         _check_range("scheme.surface_beta", self.surface_beta, 0.0, 1.0)

@@ -103,6 +103,22 @@ def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, kappa, n0:
     return jnp.where(n > n_max, n_max, jnp.where(n < n_min, n_min, n))
 
 
+def band_members(rule: str, member, gas):
+    """Whose pressures set a gas particle's band edges (``scheme.gas_ecs_band``): every member neighbour
+    (``"member"``), the gas neighbours (``"gas"``) or none (``"self"``: the particle's own pressure)."""
+    if rule == "member":
+        return member
+    if rule == "gas":
+        return gas
+    return jnp.zeros_like(gas)
+
+
+def gas_relaxation(n, n_ref, gas, n0: float, dt, gamma: float, scale=1.0):
+    """γ_g s (n_i − n_ref,i)/(n0 Δt) at gas rows, 0 elsewhere (n_ref: the band edge, n0 where None)."""
+    ref = n0 if n_ref is None else n_ref
+    return jnp.where(gas, gamma * scale * (n - ref) / (n0 * dt), 0.0)
+
+
 def particle_area(n, n0: float, l0: float, scale=1.0):
     """Area of a particle, l0² / (1 + s (n/n0 − 1)) (s the HS normalisation: a volumetric strain is s Δn/n0)."""
     return l0 * l0 / jnp.maximum(1.0 + scale * (n / n0 - 1.0), 1e-6)

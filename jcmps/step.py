@@ -352,12 +352,16 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         if exact or exact_mps:  # the same D as the projection's, so that D u^{k+1} meets the target (not merely ≈)
             dndt_star = -(model.n0_ppe / model.hs_scale) * proj.divergence(exact_op, vel_star)
         n_ref = None
-        if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation):
-            band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n, member, kappa0, model.n0_ppe,
+        if sch.multiphase and sch.gas_ecs and (sch.ecs or sch.density_relaxation or sch.gas_density_relaxation):
+            band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n,
+                                         mp.band_members(sch.gas_ecs_band, member, gas), kappa0, model.n0_ppe,
                                          phys.ecs_bounds, model.hs_scale)
             n_ref = jnp.where(gas, band, model.n0_ppe)
         source = ppe.source_hs(dndt_star, n_src, dndt_now, model.n0_ppe, dt, sch.ecs, n_ref, model.hs_scale,
                                sch.density_relaxation)
+        if sch.multiphase and sch.gas_density_relaxation > 0:  # gas rows pulled towards their EOS band
+            source = source + mp.gas_relaxation(n_src, n_ref, gas, model.n0_ppe, dt, sch.gas_density_relaxation,
+                                                model.hs_scale)
     else:
         source = ppe.source_standard(n_ppe, model.n0_ppe, dt, sch.relaxation)
 

@@ -224,3 +224,33 @@ def test_two_layer_validation():
 
     res = two_layer()
     assert res["passed"], res
+
+
+def test_gas_band_from_gas_or_own_pressure_ignores_the_liquid_beside_it():
+    # the lower half liquid at 5e5 Pa, the upper half gas at 1e3 Pa; a gas particle just above the interface is
+    # compressed 5 % beyond its EOS point n0 (1 + κ_g p_g / s)
+    pos, pairs = _pairs(8, 8)
+    y = np.asarray(pos[1])
+    gas = jnp.asarray(y > 4)
+    member = jnp.ones(pos.shape[1], bool)
+    kappa_g = 1.0 / (1.2 * 340.0**2)
+    kappa = jnp.where(gas, kappa_g, 1.0 / (1000.0 * 100.0**2))
+    p_old = jnp.where(gas, 1000.0, 5.0e5)
+    n0, s = 18.9764, 0.808
+    i = int(np.flatnonzero((y > 4) & (y < 5) & (np.asarray(pos[0]) > 3) & (np.asarray(pos[0]) < 4))[0])
+    n_eos = n0 * (1 + kappa_g * 1000.0 / s)
+    n = jnp.full(pos.shape[1], 1.05 * n_eos)
+    bounds = jnp.array([0.0, 0.0])
+    ref = {rule: float(mp.ecs_band_reference(n, p_old, pairs, 2.1, mp.band_members(rule, member, gas), kappa, n0,
+                                             bounds, s)[i])
+           for rule in ("member", "gas", "self")}
+    # with the liquid's pressure in the band, n_max = n0 (1 + κ_g p_l / s) ≫ n: no compensation at all
+    assert ref["member"] == pytest.approx(1.05 * n_eos, rel=1e-12)
+    assert ref["gas"] == pytest.approx(n_eos, rel=1e-12)
+    assert ref["self"] == pytest.approx(n_eos, rel=1e-12)
+    # the gas relaxation term: γ s (n − n_ref)/(n0 Δt) on gas rows, zero on the liquid and at the EOS point
+    band = jnp.full(pos.shape[1], n_eos)
+    term = np.asarray(mp.gas_relaxation(n, band, gas, n0, 1e-5, 0.1, s))
+    assert term[i] == pytest.approx(0.1 * s * 0.05 * n_eos / (n0 * 1e-5), rel=1e-12)
+    assert np.all(term[~np.asarray(gas)] == 0.0)
+    assert np.all(np.asarray(mp.gas_relaxation(band, band, gas, n0, 1e-5, 0.1, s)) == 0.0)
