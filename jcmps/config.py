@@ -152,6 +152,12 @@ class Scheme:
             its wall particle's pressure in G and its divergence row is added to that wall row's (A = E^T D W D^T E,
             E the copy to dummies), so that a uniform pressure exerts no force next to a wall; ``"none"``: dummy
             particles carry no pressure and have no row.
+        wall_kappa: with ``multiphase`` and the MPS projection, a wall row takes the compressibility of the liquid
+            in its kernel, κ_w,i = (1/n0) Σ_{j liquid, r < re} w_ij κ_j (half of κ_l at a flat wetted wall, 0 at a dry
+            one; gas neighbours do not count) instead of κ = 0 (default off). A rigid (κ = 0) wall row meets a
+            compressible liquid front as an incompressible contact and answers with a one-step spike that grows as
+            Δt shrinks: the liquid impact in void read 1.21 / 1.99 ρ_l c_l V at Δt = 2e-5 / 1e-5 s, and with this
+            option 1.11 / 1.23 ρ_l c_l V as a smooth pulse.
         wall_source: the HS source of a body's wall rows: ``"full"`` (the default: every pair's relative velocity)
             or ``"slip"``: the source in the frame that slides along the wall with the mean tangential slip of the
             wall particle's fluid neighbours (``jcmps.operators.dndt_hs_slip``), so that fluid sliding past a wall
@@ -211,6 +217,7 @@ class Scheme:
     interface_source: Literal["all", "phase"] = "all"
     projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_sum_gas", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
+    wall_kappa: bool = False
     gas_speed_limit: float = 0.0
     drop_gas_in_walls: bool = False
     projection_dummies: Literal["anchor", "none"] = "anchor"

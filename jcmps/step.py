@@ -290,6 +290,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         else:
             kappa_fluid = kappa0
         kappa = jnp.where(fluid, kappa_fluid, 0.0)
+        if sch.wall_kappa:
+            # a wall row takes the compressibility of the liquid in its kernel (gas neighbours do not count)
+            kw = proj.wall_compressibility(pairs, model.re_ppe, model.n0_ppe, kappa0, fluid & ~gas)
+            kappa = jnp.where(kind == WALL, kw, kappa)
     else:
         rho = rho0
         kappa = jnp.where(member, kappa0, 0.0)

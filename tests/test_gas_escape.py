@@ -318,3 +318,22 @@ def test_air_filled_dam_break_runs_its_second_and_loads_the_wall_like_the_experi
     rho_g_h = prm.rho_liquid * prm.gravity * prm.column_height
     peak = float(np.max(res.probe("sensor2")[1])) / rho_g_h
     assert peak == pytest.approx(float(np.max(band[:, 2])), rel=0.25)
+
+
+def test_compressible_wall_rows_make_the_no_gas_impact_peak_independent_of_the_step():
+    """The liquid impact in void at l0 = 8 mm, Δt and Δt/2: with rigid wall rows (κ = 0) the first-contact peak is a
+    one-step spike that grows as Δt shrinks; with ``scheme.wall_kappa`` (the wall row takes the compressibility of
+    the liquid in its kernel; the scene's scheme) it is the acoustic pulse, near ρ_l c_l V at both steps."""
+
+    def peak(*extra):
+        sim = Simulation(load_config("liquid_impact", ["l0=0.008", "gas=false", "run.progress=false", *extra]))
+        res = sim.run()
+        return float(np.max(res.probe("wall_0")[1])) / sim.setup.scales["acoustic"], sim.dt
+
+    rigid, dt = peak("scheme.wall_kappa=false")
+    rigid_half, _ = peak("scheme.wall_kappa=false", f"run.dt={dt / 2!r}")
+    soft, _ = peak("scheme.wall_kappa=true")
+    soft_half, _ = peak("scheme.wall_kappa=true", f"run.dt={dt / 2!r}")
+    assert soft == pytest.approx(1.0, rel=0.25) and soft_half == pytest.approx(1.0, rel=0.25), (soft, soft_half)
+    assert abs(soft_half / soft - 1) < 0.15, (soft, soft_half)
+    assert rigid_half / rigid > 1 + 2 * abs(soft_half / soft - 1), (rigid, rigid_half, soft, soft_half)

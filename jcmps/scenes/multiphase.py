@@ -58,7 +58,9 @@ DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting
 # pushed into the gas from step 1 (stop at step 204, before the impact). Liquid rows measure their own phase
 # (interface_source "phase"), with the escaping-gas switches; the same scheme in void gives the centre peak
 # 1.21 ρ_l c_l V (MULTIPHASE: 1.20).
-LIQUID_IMPACT = {**ESCAPING_GAS, "interface_source": "phase"}
+# Its wall rows take the liquid's compressibility (wall_kappa): with rigid rows the no-gas peak is a one-step spike
+# growing as the step shrinks (1.21 / 1.99 rho_l c_l V at dt = 2e-5 / 1e-5 s), with it a smooth pulse (1.11 / 1.23).
+LIQUID_IMPACT = {**ESCAPING_GAS, "interface_source": "phase", "wall_kappa": True}
 
 
 def _ecs_bounds(p) -> tuple[float, float]:
