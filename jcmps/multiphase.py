@@ -48,6 +48,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import operators as ops
+from .ppe import relaxation_term
 
 
 def smoothed_density(pairs: ops.Pairs, rho0, fluid, re: float):
@@ -116,7 +117,7 @@ def band_members(rule: str, member, gas):
 def gas_relaxation(n, n_ref, gas, n0: float, dt, gamma: float, scale=1.0):
     """γ_g s (n_i − n_ref,i)/(n0 Δt) at gas rows, 0 elsewhere (n_ref: the band edge, n0 where None)."""
     ref = n0 if n_ref is None else n_ref
-    return jnp.where(gas, gamma * scale * (n - ref) / (n0 * dt), 0.0)
+    return jnp.where(gas, relaxation_term(n, ref, n0, dt, gamma, scale), 0.0)
 
 
 def particle_area(n, n0: float, l0: float, scale=1.0):

@@ -86,8 +86,13 @@ def source_hs(dndt_star, n, dndt_now, n0, dt, with_ecs: bool, n_ref=None, scale=
     if with_ecs:
         s = s + ecs(n, dndt_now, ref, n0, dt, scale)
     if relaxation:
-        s = s + relaxation * scale * (n - ref) / (n0 * dt)
+        s = s + relaxation_term(n, ref, n0, dt, relaxation, scale)
     return s
+
+
+def relaxation_term(n, n_ref, n0, dt, gamma, scale=1.0):
+    """γ s (n_i − n_ref,i)/(n0 Δt), in 1/s: the source term that pulls n towards n_ref whatever its (Dn/Dt)^k."""
+    return gamma * scale * (n - n_ref) / (n0 * dt)
 
 
 def source_standard(n, n0, dt, relaxation):
