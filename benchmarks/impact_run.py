@@ -1,7 +1,7 @@
 """One run of the ``liquid_impact`` validation (with gas, or ``--no-gas``), read the way the validation reads it.
 
 With gas: the centre-wall peak (and the records around it), the pocket probe's peak mean pressure against the
-linear EOS at its measured area, ρ_g c_g² (N l0²/A − 1) (the formula of ``jcmps.validate.liquid_impact``), the step
+linear EOS at its measured area, ρ_g c_g² (N l0²/A − 1) (``jcmps.validate.pocket_eos``, as the validation reads it), the step
 count, the smallest adaptive step and the stop message. Without gas: the centre peak and its ratio to
 ρ_l c_l V. A screening aid for gas-row options (which do not act on the no-gas run).
 
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from jcmps.validate import _impact_run
+from jcmps.validate import _impact_run, pocket_eos
 
 
 def main():
@@ -37,14 +37,10 @@ def main():
            "around_peak_kpa": [round(float(v) / 1e3, 1) for v in centre[max(k - 2, 0):k + 3]],
            "steps": len(centre), "min_dt_ratio": round(float(np.min(res.records.dt_ratio)), 3), "stop": stop}
     if not args.no_gas:
-        _, pp = res.probe("pocket")
-        _, area = res.region_area("pocket")
-        _, cnt = res.region_count("pocket")
-        j = int(np.argmax(pp))
-        eos = prm.rho_gas * prm.cs_gas**2 * (cnt[j] * prm.l0**2 / area[j] - 1)
-        out.update(pocket_kpa=round(float(pp[j]) / 1e3, 1), eos_kpa=round(float(eos) / 1e3, 1),
-                   pocket_over_eos_minus_1=round(float(pp[j] / eos - 1), 3), pocket_particles=int(cnt[j]),
-                   t_pocket_ms=round(float(res.records.time[j]) * 1e3, 3))
+        eos = pocket_eos(res, prm)
+        out.update(pocket_kpa=round(eos["pocket_peak_pa"] / 1e3, 1), eos_kpa=round(eos["pocket_eos_pa"] / 1e3, 1),
+                   pocket_over_eos_minus_1=round(eos["pocket_peak_pa"] / eos["pocket_eos_pa"] - 1, 3),
+                   pocket_particles=eos["pocket_particles"], t_pocket_ms=round(eos["at_time_s"] * 1e3, 3))
     out["wall_s"] = round(time.time() - t0)
     print(json.dumps(out), flush=True)
 

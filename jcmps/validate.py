@@ -386,6 +386,20 @@ def _area_change(res, names) -> dict[str, float]:
     return out
 
 
+def pocket_eos(res, prm) -> dict[str, Any]:
+    """The pocket probe at its peak mean pressure p against the linear gas EOS at the pocket's measured area,
+    p_EOS = ρ_g c_g² (N l0²/A − 1) (N gas particles in the pocket region, A their summed area)."""
+    _, p_pocket = res.probe("pocket")
+    _, area = res.region_area("pocket")
+    _, count = res.region_count("pocket")
+    k = int(np.argmax(p_pocket))
+    p_eos = prm.rho_gas * prm.cs_gas**2 * (count[k] * prm.l0**2 / area[k] - 1.0)
+    return {"pocket_peak_pa": float(p_pocket[k]), "pocket_eos_pa": float(p_eos),
+            "pocket_eos_rel_error": float(abs(p_pocket[k] / p_eos - 1)) if p_eos else float("inf"),
+            "pocket_particles": int(count[k]), "pocket_area_m2": float(area[k]),
+            "at_time_s": float(res.records.time[k])}
+
+
 def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float = 0.25) -> dict[str, Any]:
     """Liquid impact with and without gas: acoustic peak ratio, cushioning and the pocket's equation of state."""
     sim_v, res_v, stop_v = _impact_run(False, overrides)
@@ -398,17 +412,7 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
     peak_g = float(np.max(res_g.records.probes[:, 0])) if len(res_g.records.time) else float("nan")
     sensor_peaks = {name: float(np.max(res_v.probe(name)[1])) for name in res_v.probe_names}
     ratio = peak_v / acoustic
-    eos = {}
-    if len(res_g.records.time):
-        _, p_pocket = res_g.probe("pocket")
-        _, area = res_g.region_area("pocket")
-        _, count = res_g.region_count("pocket")
-        k = int(np.argmax(p_pocket))
-        strain = count[k] * prm.l0**2 / area[k] - 1.0
-        p_eos = prm.rho_gas * prm.cs_gas**2 * strain
-        eos = {"pocket_peak_pa": float(p_pocket[k]), "pocket_eos_pa": float(p_eos),
-               "pocket_eos_rel_error": float(abs(p_pocket[k] / p_eos - 1)) if p_eos else float("inf"),
-               "pocket_particles": int(count[k]), "pocket_area_m2": float(area[k]), "at_time_s": float(res_g.records.time[k])}
+    eos = pocket_eos(res_g, prm) if len(res_g.records.time) else {}
     completed = stop_v is None and stop_g is None
     cushioned = bool(peak_g < peak_v)
     passed = bool(completed and cushioned and abs(ratio - 1) <= tolerance and eos.get("pocket_eos_rel_error", 1) <= 0.10)

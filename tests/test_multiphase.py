@@ -159,6 +159,12 @@ def test_pocket_region_counts_its_gas_particles():
               & (pos[1] <= region.y1))
     _, count = res.region_count("pocket")
     assert count[-1] == inside.sum() > 20
+    # the undisturbed lattice gas fills N l0²: its EOS pressure ρ_g c_g² (N l0²/A − 1) is about zero
+    from jcmps.validate import pocket_eos
+
+    prm = sim.config.params
+    eos = pocket_eos(res, prm)
+    assert abs(eos["pocket_eos_pa"]) < 0.01 * prm.rho_gas * prm.cs_gas**2
 
 
 def test_closed_domain_compatibility_only_shifts_the_pressure_level():
