@@ -117,6 +117,11 @@ class Scheme:
             relative to the lattice, n0/n_j (at most 1/surface_beta_gas), so that a particle facing an expanded gas
             is not taken for a free surface (p = 0 inside a pressurised gas film); see
             ``jcmps.multiphase.volume_weighted_surface_terms``. Off (the default): plain counts.
+        surface_gas_count: with ``multiphase``, a gas particle is on the free surface only when it also has fewer
+            than ``surface_gas_count`` · N0 active neighbours within re_n (0, the default: off). A gas bounded by
+            void (an open top) has about 0.67 N0 there, as a liquid does; inside a disordered gas a pair of
+            particles 0.3 l0 apart leaves a hole that lowers n and raises the asymmetry but removes at most a
+            neighbour or two, so the hole's rows stay interior rows instead of p = 0 rows beside compressed gas.
         adaptive_dt: velocity Courant number C of a per-step time step Δt_k = min(Δt, C l0 / max_i |u_i^k|) over
             fluid particles (Δt = ``run.dt`` or the scene's time step, the upper bound), floored at
             ``adaptive_dt_min`` Δt; 0 (the default) keeps the fixed Δt. ``Simulation.run`` then steps until t_end
@@ -210,6 +215,7 @@ class Scheme:
     closed_compatibility: bool = False
     xsph: float = 0.0
     surface_gas_volume: bool = False
+    surface_gas_count: float = 0.0
     mixture_kappa: bool = False
     mixture_kappa_rows: Literal["fluid", "liquid"] = "fluid"
     adaptive_dt: float = 0.0
@@ -258,6 +264,7 @@ class Scheme:
         _check_range("scheme.surface_beta_gas", self.surface_beta_gas, 0.0, 1.0)
         _check_range("scheme.surface_beta_low", self.surface_beta_low, 0.0, 1.0)
         _check_range("scheme.surface_count", self.surface_count, 0.0, 1.0)
+        _check_range("scheme.surface_gas_count", self.surface_gas_count, 0.0, 1.0)
         _check_range("scheme.gc_det_min", self.gc_det_min, 0.0, 1.0)
         _check_range("scheme.collision_distance", self.collision_distance, 0.0, 1.0)
         _check_range("scheme.restitution", self.restitution, 0.0, 1.0)

@@ -313,6 +313,10 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
         # a liquid/wall particle with fewer neighbours than surface_count·N0 (default: fewer than on a flat free
         # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
         surface = surface | (member & ~gas & geo["few"])
+    if sch.multiphase and sch.surface_gas_count > 0:
+        # a gas particle with nearly the lattice count of neighbours is inside the gas, whatever hole lowers its n
+        crowded = ops.neighbor_count(pairs, model.re_n, active) >= sch.surface_gas_count * model.count_n
+        surface = surface & ~(gas & crowded)
     n_ppe = geo["n_ppe"]
     exact = sch.projection in ("exact", "exact_difference", "exact_sum", "exact_sum_gas")
     difference = sch.projection == "exact_difference"

@@ -126,8 +126,50 @@ def test_a_gas_particle_inside_a_wall_layer_leaves_the_fluid():
     np.testing.assert_array_equal(kind_on[others], kind0[others])
 
 
+def _gas_block_pressure(surface_gas_count: float):
+    """One step of a 20 × 14 lattice block of gas in void, converging at 1/s (u = −(x − x_c)), with the particle at
+    (10, 6) moved to 0.3 l0 from its neighbour (11, 6): a pair and a hole, as in the disordered gas of the
+    air-filled dam break. The ``dam_break_air`` scheme at a fixed step. Returns p as a (20, 14) array."""
+    import dataclasses
+
+    from jcmps.config import Scheme, SolverOptions
+    from jcmps.particles import FLUID, Physics, make_state
+    from jcmps.scenes.multiphase import DAM_BREAK_AIR
+    from jcmps.step import Model, step
+
+    l0, nx, ny = 0.01, 20, 14
+    gx, gy = np.meshgrid(np.arange(nx) * l0, np.arange(ny) * l0, indexing="ij")
+    pos = np.stack([gx.ravel(), gy.ravel()]) + 0.1
+    pos[:, 10 * ny + 6] = pos[:, 11 * ny + 6] - [0.3 * l0, 0.0]
+    vel = -(pos - pos.mean(axis=1, keepdims=True))
+    n = pos.shape[1]
+    scheme = dataclasses.replace(Scheme(), **{**DAM_BREAK_AIR, "adaptive_dt": 0.0,
+                                              "surface_gas_count": surface_gas_count})
+    re = max(scheme.re_n, scheme.re_ppe) * l0
+    model = Model(scheme, SolverOptions(), neighbors.make_grid((0.0, 0.0), (0.5, 0.5), re, l0, re), l0,
+                  n_phases=2, gas_phases=(1,))
+    phys = Physics(rho=jnp.array([1000.0, 1.2]), nu=jnp.array([1e-6, 1.5e-5]), cs=jnp.array([1500.0, 340.0]),
+                   gravity=jnp.zeros(2), dt=jnp.asarray(4e-4), ecs_bounds=jnp.zeros(2))
+    new, _ = step(make_state(pos, np.full(n, FLUID), phase=np.ones(n, np.int32), vel=vel), phys, model)
+    return np.asarray(new.p).reshape(nx, ny)
+
+
+def test_a_hole_inside_the_gas_is_not_free_surface_with_the_gas_count_rule():
+    """``scheme.surface_gas_count``: without it the three gas particles around the hole are taken for free surface
+    (p = 0 rows inside a compressed gas, next to rows at 4–5 Pa); with it (0.8 N0) no interior row is, and the
+    block's own edge keeps exactly the same free-surface rows."""
+    inner = (slice(2, -2), slice(2, -2))
+    plain, counted = _gas_block_pressure(0.0), _gas_block_pressure(0.8)
+    assert sorted(map(tuple, np.argwhere(plain[inner] == 0) + 2)) == [(9, 6), (10, 5), (10, 7)]
+    assert not np.any(counted[inner] == 0)
+    edge = np.ones_like(plain, bool)
+    edge[inner] = False
+    np.testing.assert_array_equal(plain[edge] == 0, counted[edge] == 0)
+    assert counted[inner].min() > 0
+
+
 def test_gas_escape_options_reject_bad_values():
-    for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0"):
+    for bad in ("scheme.xsph=-0.1", "scheme.adaptive_dt=2", "scheme.adaptive_dt_min=0", "scheme.surface_gas_count=2"):
         with pytest.raises(ConfigError):
             load_config("piston", [bad])
 
