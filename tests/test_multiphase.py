@@ -136,7 +136,9 @@ def test_collision_shares_the_impulse_by_mass():
     for mass in (jnp.array([1000.0, 1000.0]), jnp.array([1000.0, 1.2])):
         out = np.asarray(_collide(vel, pairs, fluid, solid, mass, 0.5, 0.2))
         m = np.asarray(mass)
-        np.testing.assert_allclose(m @ out[0], m @ np.asarray(vel[0]), rtol=1e-12)
+        # Σ m u is 0 for equal masses: compare to rounding of the momenta involved, Σ m |u|
+        np.testing.assert_allclose(m @ out[0], m @ np.asarray(vel[0]), rtol=1e-12,
+                                   atol=1e-12 * float(m @ np.abs(np.asarray(vel[0]))))
         # the approach speed 2 is replaced by a separation of e·2
         assert out[0, 1] - out[0, 0] == pytest.approx(0.2 * 2.0)
     assert abs(out[0, 0] - 1.0) < 3e-3  # the liquid particle keeps its speed within 0.3 %
