@@ -51,7 +51,9 @@ ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True
 # (l0 = 2 cm; 0.19 s at 1 cm): gas particles pair up (0.3-0.4 l0 apart) and leave holes that the free-surface test
 # takes for void, p = 0 rows inside the gas; a pair's repulsion then kicks a gas particle from under 10 m/s to
 # 90-340 m/s in one step. A Fickian shift of the gas (alpha = 0.2, at most 0.3 l0 per step) keeps it evenly spread:
-# at l0 = 2 cm the run completes 1 s (two c_g draws), at 1 cm it reaches 0.54 s.
+# at l0 = 2 cm the run completes 1 s (two c_g draws); at 1 cm three draws stop at 0.29-0.94 s with Courant 0.1.
+# The scene therefore steps at Courant 0.05 (u_ref dt / l0, u_ref = sqrt(2 g H)): at 1 cm two of three c_g draws
+# complete and the third stops at 0.985 s.
 DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting_phases": "gas"}
 
 # The liquid impact: with MULTIPHASE the liquid front reads the gas it moves towards as its own compression and is
@@ -292,7 +294,7 @@ register(
 register(
     SceneSpec(
         "dam_break_air", DamBreakAirParams, build_dam_break_air,
-        RunOptions(t_end=1.0, courant=0.1, output_interval=0.05),
+        RunOptions(t_end=1.0, courant=0.05, output_interval=0.05),
         "Lobovsky dam break in an air-filled tank (two phases, open top)", DAM_BREAK_AIR,
     )
 )
