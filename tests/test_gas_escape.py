@@ -342,8 +342,9 @@ def test_air_filled_dam_break_runs_its_second_and_loads_the_wall_like_the_experi
 
     Measured: 5.2 % of the air lost, area +2.3 %, sensor 2 at 1.19 of the median. The run is chaotic, and its
     draws spread: at Courant 0.1 this test passed an earlier 5 % bound in CI (3.5 % measured when it was written),
-    and the same commit lost 7.1 % in a later run on another machine. The bound on the air is there to catch a collapse (a displacement bound on the gas that kept the run
-    going lost 63–76 % of the particles), not to rank draws. Without the gas shift the run stopped at t = 0.14 s (a
+    and the same commit lost 7.1 % in a later run on another machine. The bound on the air is there to catch a
+    collapse (a displacement bound on the gas that kept the run going lost 63–76 % of the particles), not to rank
+    draws. Without the gas shift the run stopped at t = 0.14 s (a
     gas particle kicked to 305 m/s)."""
     from jcmps import data
 
