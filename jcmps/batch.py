@@ -76,7 +76,7 @@ from .io import Writer
 from .particles import INACTIVE, Physics, State
 from .simulation import (TABLES, Result, Simulation, SimulationError, _first_bad_step, _toml_value, load_config,
                          read_toml)
-from .step import Model, StepRecord, step
+from .step import Model, StepRecord, step_with_retries
 
 BATCH = "batch"
 TRACES = 0  # how many times the batched chunk has been traced (= compiled); tests read it
@@ -326,7 +326,7 @@ def _member_chunk(state: State, phys: Physics, target, frozen, init: State, mode
     def body(carry, _):
         s, fz = carry
         go = ~fz & (s.step < target)
-        new, rec = step(_where(fz, init, s), phys, model)
+        new, rec = step_with_retries(_where(fz, init, s), phys, model)
         bad = blowup(rec, model.solver, speed_limit)
         s = _where(go & ~bad, new, s)
         return (s, fz | (go & bad)), (rec, go)

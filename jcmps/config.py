@@ -170,6 +170,13 @@ class Scheme:
             normal) keep the full source. Needs source = "hs" and projection = "mps" (not interface_source = "phase").
         adaptive_dt_min: the floor of the adaptive step, as a fraction of Δt (a run whose step is held at the floor
             is then stopped by the l0-per-step check, as with a fixed step).
+        step_retries: with ``adaptive_dt``, a step whose fastest fluid particle would move more than
+            ``retry_displacement`` l0, or whose result is not finite, is taken again from the same state with half
+            the step, at most this many times (Δt_k / 2^m; ``jcmps.step.step_with_retries``); the adaptive step
+            reads the velocity at the step's start, so it cannot see a kick that arises inside the step. 0 (the
+            default) is off. It is a compiled ``lax.while_loop``, which is not reverse-differentiable:
+            ``jcmps.differentiable`` rollouts step without retries.
+        retry_displacement: the displacement, in l0, above which a step is retried (``step_retries``).
         gas_speed_limit: with ``multiphase``, a Mach-number cap M on gas particles: after the projection a gas
             particle faster than M·Cs_gas is slowed to that speed along its own direction (0, the default: off).
             The gas's equation of state in the PPE is the linear acoustic one, valid for M ≪ 1; gas escaping from
@@ -220,6 +227,8 @@ class Scheme:
     mixture_kappa_rows: Literal["fluid", "liquid"] = "fluid"
     adaptive_dt: float = 0.0
     adaptive_dt_min: float = 0.01
+    step_retries: int = 0
+    retry_displacement: float = 0.5
     interface_source: Literal["all", "phase"] = "all"
     projection: Literal["mps", "exact", "exact_difference", "exact_sum", "exact_sum_gas", "exact_mps"] = "mps"
     projection_wall_kappa: bool = False
@@ -254,6 +263,12 @@ class Scheme:
         _check_range("scheme.xsph", self.xsph, 0.0, 1.0)
         _check_range("scheme.adaptive_dt", self.adaptive_dt, 0.0, 1.0)
         _check_range("scheme.adaptive_dt_min", self.adaptive_dt_min, 0.0, 1.0, low_open=True)
+        if isinstance(self.step_retries, bool) or not isinstance(self.step_retries, int) or \
+                not 0 <= self.step_retries <= 10:
+            raise ConfigError(f"scheme.step_retries must be an integer in [0, 10], got {self.step_retries!r}")
+        if self.step_retries > 0 and self.adaptive_dt <= 0:
+            raise ConfigError("scheme.step_retries needs scheme.adaptive_dt > 0 (a retried step changes Δt)")
+        _check_range("scheme.retry_displacement", self.retry_displacement, 0.0, 1.0, low_open=True)
         _check_range("scheme.relaxation", self.relaxation, 0.0, 1.0, low_open=True)
         _check_range("scheme.density_relaxation", self.density_relaxation, 0.0, 1.0)
         _check_range("scheme.gas_density_relaxation", self.gas_density_relaxation, 0.0, 1.0)

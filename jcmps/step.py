@@ -15,7 +15,9 @@ Fractional step (Koshizuka & Oka 1996, with the enhancements of Khayyer & Gotoh)
 7. collision (opt.):  pairwise impulse for approaching pairs closer than 0.5 l0
 8. position:          r^{k+1} = r^k + Δt u^{k+1}; fluid leaving the domain is deactivated and counted
 
-Optional (static, off by default): Δt_k = min(Δt, C l0/max|u^k|) per step (``scheme.adaptive_dt``); XSPH advection
+Optional (static, off by default): Δt_k = min(Δt, C l0/max|u^k|) per step (``scheme.adaptive_dt``), and a step
+whose fastest particle would move more than δ l0 taken again at Δt_k/2, Δt_k/4, … (``scheme.step_retries``,
+``step_with_retries``, which the compiled chunk runs); XSPH advection
 of the gas in 8 (``scheme.xsph``); Wood's mixture κ at interface rows (``scheme.mixture_kappa``) and a free-surface
 test with gas neighbours weighted by their volume (``scheme.surface_gas_volume``); liquid rows whose HS source
 counts their own phase only (``scheme.interface_source``); see ``jcmps.multiphase``.
@@ -247,8 +249,9 @@ def geometry_terms(pairs: ops.Pairs, vel, model: Model, member, gas) -> dict[str
     return out
 
 
-def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
-    """Advance ``state`` by one time step Δt = ``phys.dt``."""
+def step(state: State, phys: Physics, model: Model, dt_scale: jax.Array | float = 1.0) -> tuple[State, StepRecord]:
+    """Advance ``state`` by one time step Δt = ``phys.dt`` (times ``dt_scale``; the adaptive Δt_k with
+    ``scheme.adaptive_dt``)."""
     sch = model.scheme
     kind, phase = state.kind, state.phase
     fluid = kind == FLUID
@@ -257,9 +260,9 @@ def step(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     solid = (kind == WALL) | (kind == DUMMY)
     vel, pos = state.vel, state.pos
     if sch.adaptive_dt > 0:
-        dt = adaptive_time_step(vel, fluid, phys.dt, model.l0, sch.adaptive_dt, sch.adaptive_dt_min)
+        dt = adaptive_time_step(vel, fluid, phys.dt, model.l0, sch.adaptive_dt, sch.adaptive_dt_min) * dt_scale
     else:
-        dt = phys.dt
+        dt = phys.dt * dt_scale
 
     # 1-2. body force, predicted geometry, neighbours
     vel_pred = jnp.where(fluid, vel + dt * phys.gravity[:, None], vel)
@@ -578,6 +581,31 @@ def _blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.A
     )
 
 
+def step_with_retries(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
+    """``step``, taken again from ``state`` with Δt_k/2, Δt_k/4, … (at most ``scheme.step_retries`` times) while
+    its fastest fluid particle moves more than ``scheme.retry_displacement`` l0, max_i |u_i^{k+1}| Δt > δ l0, or
+    its result is not finite; the last try is kept whatever it gives (the host's blow-up check then judges it).
+    Without retries this is ``step``."""
+    sch = model.scheme
+    if sch.step_retries == 0:
+        return step(state, phys, model)
+    limit = sch.retry_displacement * model.l0
+
+    def rejected(rec: StepRecord):
+        return (rec.max_speed * rec.dt_ratio * phys.dt > limit) | ~rec.finite
+
+    def again(carry):
+        m, _ = carry
+        return m + 1, step(state, phys, model, jnp.power(0.5, m.astype(jnp.asarray(phys.dt).dtype)))
+
+    def more(carry):
+        m, (_, rec) = carry
+        return (m == 0) | ((m <= sch.step_retries) & rejected(rec))
+
+    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(lambda s: step(s, phys, model), state))
+    return jax.lax.while_loop(more, again, (jnp.int32(0), blank))[1]
+
+
 @functools.partial(jax.jit, static_argnames=("model", "n_steps"))
 def run_chunk(state: State, phys: Physics, model: Model, n_steps: int,
               n_active: jax.Array | int | None = None, t_stop: jax.Array | float | None = None
@@ -591,17 +619,17 @@ def run_chunk(state: State, phys: Physics, model: Model, n_steps: int,
     """
     if n_active is None and t_stop is None:
         def body(s, _):
-            return step(s, phys, model)
+            return step_with_retries(s, phys, model)
 
         return jax.lax.scan(body, state, None, length=n_steps)
 
     n_active = n_steps if n_active is None else n_active
     t_stop = jnp.inf if t_stop is None else t_stop
-    shapes = jax.eval_shape(lambda s: step(s, phys, model), state)[1]
+    shapes = jax.eval_shape(lambda s: step_with_retries(s, phys, model), state)[1]
     blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
 
     def masked(s, i):
         go = (i < n_active) & (s.time < t_stop)
-        return jax.lax.cond(go, lambda t: step(t, phys, model), lambda t: (t, blank), s)
+        return jax.lax.cond(go, lambda t: step_with_retries(t, phys, model), lambda t: (t, blank), s)
 
     return jax.lax.scan(masked, state, jnp.arange(n_steps))

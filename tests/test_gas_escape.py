@@ -385,3 +385,35 @@ def test_compressible_wall_rows_make_the_no_gas_impact_peak_independent_of_the_s
     assert soft == pytest.approx(1.0, rel=0.25) and soft_half == pytest.approx(1.0, rel=0.25), (soft, soft_half)
     assert abs(soft_half / soft - 1) < 0.15, (soft, soft_half)
     assert rigid_half / rigid > 1 + 2 * abs(soft_half / soft - 1), (rigid, rigid_half, soft, soft_half)
+
+
+def test_a_rejected_step_is_taken_again_with_half_the_step():
+    """``scheme.step_retries``: the piston struck at 1 m/s with the adaptive step. With a retry displacement no step
+    meets (1e-9 l0) every step is rejected and the kept one is ``step`` at Δt_k/2^m, m = step_retries (state and
+    record to rounding, its dt_ratio 1/2^m); with one every step meets (1 l0) the first try is kept and equals
+    ``step``. Bad settings are refused, naming the field."""
+    from jcmps.step import step, step_with_retries
+
+    base = ["l0=0.01", "params.v0=1.0", "run.output_interval=0", "scheme.adaptive_dt=0.2"]
+    for displacement, scale in ((1e-9, 0.25), (1.0, 1.0)):
+        sim = Simulation(load_config("piston", base + ["scheme.step_retries=2",
+                                                       f"scheme.retry_displacement={displacement}"]))
+        kept, rec = step_with_retries(sim.state, sim.physics, sim.model)
+        want, want_rec = step(sim.state, sim.physics, sim.model, scale)
+        assert float(rec.dt_ratio) == pytest.approx(float(want_rec.dt_ratio), rel=1e-14)
+        for a, b in zip(jax_leaves(kept) + jax_leaves(rec), jax_leaves(want) + jax_leaves(want_rec)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(b).max(initial=0))))
+        assert float(rec.max_speed) * float(rec.dt_ratio) * float(sim.physics.dt) > 0  # the flow moves
+    assert float(rec.dt_ratio) == 1.0  # the piston's first step is not limited by its speed
+    with pytest.raises(ConfigError, match="scheme.step_retries"):
+        load_config("piston", ["scheme.step_retries=2"])  # no adaptive step
+    with pytest.raises(ConfigError, match="scheme.step_retries"):
+        load_config("piston", base + ["scheme.step_retries=-1"])
+    with pytest.raises(ConfigError, match="scheme.retry_displacement"):
+        load_config("piston", base + ["scheme.step_retries=1", "scheme.retry_displacement=0"])
+
+
+def jax_leaves(tree):
+    import jax
+
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]

@@ -114,13 +114,35 @@ def test_report_cases_cover_the_issue_matrix():
     assert {"enhanced_no_fds", "enhanced_no_gas_ecs"} <= set(piston.variants)
 
 
+@pytest.fixture(scope="module")
+def quick_reports(tmp_path_factory):
+    """Both ``--quick`` reports from the command line, run side by side: each is one process of about 10 minutes
+    that keeps one core busy, and CI has two. Returns {which: (out_dir, returncode, stdout, stderr)}."""
+    runs = {}
+    for which in ("stability", "accuracy"):
+        out = tmp_path_factory.mktemp(which)
+        stdout, stderr = open(out / "stdout.txt", "w"), open(out / "stderr.txt", "w")  # files: no pipe fills up
+        proc = subprocess.Popen([sys.executable, "-m", "jcmps.cli", "report", which, "--quick", "--out", str(out)],
+                                stdout=stdout, stderr=stderr, text=True)
+        runs[which] = (out, proc, stdout, stderr)
+    done = {}
+    for which, (out, proc, stdout, stderr) in runs.items():
+        try:
+            code = proc.wait(timeout=2400)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = "timed out after 2400 s"
+        stdout.close(), stderr.close()
+        done[which] = (out, code, (out / "stdout.txt").read_text(), (out / "stderr.txt").read_text())
+    return done
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("which", ["stability", "accuracy"])
-def test_quick_reports_from_the_command_line(tmp_path, which):
-    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "report", which, "--quick", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=1800)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+def test_quick_reports_from_the_command_line(quick_reports, which):
+    tmp_path, code, stdout, stderr = quick_reports[which]
+    assert code == 0, stderr[-2000:]
+    summary = json.loads(stdout.strip().splitlines()[-1])
     table = _csv(tmp_path / f"{which}.csv")
     assert summary["rows"] == len(table) > 10
     if which == "stability":

@@ -53,8 +53,11 @@ ESCAPING_GAS = {**MULTIPHASE, "gradient": "standard", "surface_gas_volume": True
 # 90-340 m/s in one step. A Fickian shift of the gas (alpha = 0.2, at most 0.3 l0 per step) keeps it evenly spread:
 # at l0 = 2 cm the run completes 1 s (two c_g draws); at 1 cm three draws stop at 0.29-0.94 s with Courant 0.1.
 # The scene therefore steps at Courant 0.05 (u_ref dt / l0, u_ref = sqrt(2 g H)): at 1 cm two of three c_g draws
-# complete and the third stops at 0.985 s.
-DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting_phases": "gas"}
+# complete and the third stops at 0.985 s. A step whose fastest particle would move more than 0.5 l0 is taken again
+# with half the step (at most 3 times): all three draws complete, losing 4.3-4.9 % of the gas (the third draw
+# retries some steps, the other two none); at Courant 0.1 retries only postpone the end (0.29 -> 0.93 s) while
+# 43 % of the gas leaves.
+DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting_phases": "gas", "step_retries": 3}
 
 # The liquid impact: with MULTIPHASE the liquid front reads the gas it moves towards as its own compression and is
 # pushed into the gas from step 1 (stop at step 204, before the impact). Liquid rows measure their own phase
