@@ -28,9 +28,10 @@ summary names the keys that split them. Within a group:
 * **capacities**: particle arrays are padded to the largest member with INACTIVE particles; the neighbour
   capacities are the largest any member needs, and an overflow in any member grows them for all and redoes the
   chunk (as ``Simulation`` does), which recompiles;
-* **step counts**: each member has its own Δt and target step count; a member that has reached it is masked
-  (its state no longer changes) while the others go on; the batch is padded to a multiple of the device count
-  with masked copies of its first member;
+* **step counts**: each member has its own Δt and target step count (with the adaptive step, ``scheme.adaptive_dt``,
+  its own stop time instead: the first step at or after t_end − Δt/2, as ``Simulation.run`` ends); a member that
+  has reached it is masked (its state no longer changes) while the others go on; the batch is padded to a
+  multiple of the device count with masked copies of its first member;
 * **failures**: after every step each member is checked on the device with the same criteria as the host loop
   of ``Simulation`` (non-finite values, a fluid particle moving more than l0 per step, number density outside
   [min_n_ratio, max_n_ratio] n0, an unconverged PPE). A failing member is *frozen* at its last good state: its
@@ -286,8 +287,14 @@ def _pad_state(state: State, capacity: int) -> State:
 
 
 def n_steps_of(sim: Simulation) -> int:
-    """Steps to t_end (as ``Simulation.run`` counts them)."""
+    """Steps to t_end (as ``Simulation.run`` counts them with a fixed Δt)."""
     return max(1, math.ceil(sim.config.run.t_end / sim.dt - 1e-9))
+
+
+def _t_stop(sim: Simulation) -> float:
+    """The time a member stops at: with the adaptive step (``scheme.adaptive_dt``), the first step at or after
+    t_end − Δt/2, as ``Simulation.run`` ends; with a fixed Δt none (its step count ends it)."""
+    return sim.config.run.t_end - 0.5 * sim.dt if sim.config.scheme.adaptive_dt > 0 else math.inf
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -318,14 +325,18 @@ def _where(c, a, b):
     return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
-def _member_chunk(state: State, phys: Physics, target, frozen, init: State, model: Model, n_steps: int):
+def _member_chunk(state: State, phys: Physics, target, t_stop, frozen, init: State, model: Model, n_steps: int):
     """``n_steps`` steps of one member, masked: a step counts (``go``) while the member is neither frozen nor at
-    its target step; a step that blows up freezes the member at its last good state."""
+    its target step nor at ``t_stop`` (+inf with a fixed Δt; t_end − Δt/2 with the adaptive step, whose step count
+    is not known in advance); a step that blows up freezes the member at its last good state."""
     speed_limit = model.l0 / phys.dt
+
+    def running(s, fz):
+        return ~fz & (s.step < target) & (s.time < t_stop)
 
     def body(carry, _):
         s, fz = carry
-        go = ~fz & (s.step < target)
+        go = running(s, fz)
         new, rec = step_with_retries(_where(fz, init, s), phys, model)
         bad = blowup(rec, model.solver, speed_limit)
         s = _where(go & ~bad, new, s)
@@ -334,15 +345,16 @@ def _member_chunk(state: State, phys: Physics, target, frozen, init: State, mode
     (s, fz), (recs, go) = jax.lax.scan(body, (state, frozen), None, length=n_steps)
     stats = (jnp.any(go & recs.cell_overflow), jnp.any(go & recs.list_overflow),
              jnp.max(jnp.where(go, recs.max_cell_count, 0)), jnp.max(jnp.where(go, recs.max_neighbors, 0)),
-             ~fz & (s.step < target))
+             running(s, fz))
     return s, fz, recs, go, stats
 
 
-def _batch_chunk(states: State, physics: Physics, targets, frozen, init: State, model: Model, n_steps: int):
+def _batch_chunk(states: State, physics: Physics, targets, t_stops, frozen, init: State, model: Model,
+                 n_steps: int):
     global TRACES
     TRACES += 1
     f = jax.vmap(functools.partial(_member_chunk, model=model, n_steps=n_steps))
-    s, fz, recs, go, (co, lo, mc, mn, running) = f(states, physics, targets, frozen, init)
+    s, fz, recs, go, (co, lo, mc, mn, running) = f(states, physics, targets, t_stops, frozen, init)
     i32 = jnp.int32
     ctrl = Control(jnp.any(co).astype(i32), jnp.any(lo).astype(i32), jnp.max(mc).astype(i32),
                    jnp.max(mn).astype(i32), jnp.sum(running).astype(i32))
@@ -352,12 +364,12 @@ def _batch_chunk(states: State, physics: Physics, targets, frozen, init: State, 
 @functools.lru_cache(maxsize=None)
 def _compiled(mesh: Mesh):
     batch, replicated = NamedSharding(mesh, P(BATCH)), NamedSharding(mesh, P())
-    return jax.jit(_batch_chunk, static_argnums=(5, 6), in_shardings=(batch,) * 5,
+    return jax.jit(_batch_chunk, static_argnums=(6, 7), in_shardings=(batch,) * 6,
                    out_shardings=(batch, batch, batch, batch, replicated))
 
 
-def batch_chunk(states: State, physics: Physics, targets, frozen, init: State, model: Model, n_steps: int,
-                mesh: Mesh):
+def batch_chunk(states: State, physics: Physics, targets, t_stops, frozen, init: State, model: Model,
+                n_steps: int, mesh: Mesh):
     """``n_steps`` masked steps of every member (leading batch axis, sharded over ``mesh``): returns the new states
     and frozen flags, the records (batch, step, ...), the ``go`` mask (batch, step) and the ``Control`` values
     (replicated on every device: the reductions over the batch axis are the program's only communication besides
@@ -365,7 +377,7 @@ def batch_chunk(states: State, physics: Physics, targets, frozen, init: State, m
 
     The vmapped chunk is compiled once per (mesh, model, n_steps) by ``jax.jit`` with the batch axis sharded
     (``NamedSharding(mesh, P("batch"))``); each device computes its own members."""
-    return _compiled(mesh)(states, physics, targets, frozen, init, model, n_steps)
+    return _compiled(mesh)(states, physics, targets, t_stops, frozen, init, model, n_steps)
 
 
 def make_mesh(devices: int | None = None) -> Mesh:
@@ -549,12 +561,16 @@ def _run_group(members: list[Member], sims: list[Simulation], mesh: Mesh, out: P
     host_phys = [jax.tree.map(np.asarray, s.physics) for s in sims]
     host_phys += [host_phys[0]] * (b_pad - b)
     targets = np.array([n_steps_of(s) for s in sims] + [0] * (b_pad - b), np.int32)  # padding never steps
+    t_stops = np.array([_t_stop(s) for s in sims] + [0.0] * (b_pad - b))
+    if model.scheme.adaptive_dt > 0:  # the adaptive step: members end on time, as Simulation.run does
+        targets[:b] = np.iinfo(np.int32).max
     chunk = min(min(s.config.run.chunk_steps for s in sims), int(targets.max()))
     stack = lambda trees: jax.tree.map(lambda *a: np.stack(a), *trees)  # noqa: E731
     states = _put(stack(host_states), mesh)
     init = states
     physics = _put(stack(host_phys), mesh)
     targets_d = _put(targets, mesh)
+    t_stops_d = _put(t_stops.astype(np.asarray(host_states[0].time).dtype), mesh)
     frozen = _put(np.zeros(b_pad, bool), mesh)
 
     # writers and per-member bookkeeping for the members this process holds
@@ -571,8 +587,8 @@ def _run_group(members: list[Member], sims: list[Simulation], mesh: Mesh, out: P
     tw = time.perf_counter()
     n_chunks, redo = 0, 0
     while True:
-        new_states, new_frozen, recs, go, ctrl = batch_chunk(states, physics, targets_d, frozen, init, model, chunk,
-                                                             mesh)
+        new_states, new_frozen, recs, go, ctrl = batch_chunk(states, physics, targets_d, t_stops_d, frozen, init,
+                                                             model, chunk, mesh)
         ctrl = Control(*(int(np.asarray(c)) for c in ctrl))
         if ctrl.cell_overflow or ctrl.list_overflow:
             model = model.with_grid(model.grid.grown(bool(ctrl.cell_overflow), bool(ctrl.list_overflow),

@@ -581,6 +581,11 @@ def _blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.A
     )
 
 
+def _zeros_like_output(fn, state: State, phys: Physics, model: Model):
+    """Zeros shaped like ``fn(state, phys, model)`` (traced shapes only, nothing is computed)."""
+    return jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(lambda s: fn(s, phys, model), state))
+
+
 def step_with_retries(state: State, phys: Physics, model: Model) -> tuple[State, StepRecord]:
     """``step``, taken again from ``state`` with Δt_k/2, Δt_k/4, … (at most ``scheme.step_retries`` times) while
     its fastest fluid particle moves more than ``scheme.retry_displacement`` l0, max_i |u_i^{k+1}| Δt > δ l0, or
@@ -602,8 +607,7 @@ def step_with_retries(state: State, phys: Physics, model: Model) -> tuple[State,
         m, (_, rec) = carry
         return (m == 0) | ((m <= sch.step_retries) & rejected(rec))
 
-    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(lambda s: step(s, phys, model), state))
-    return jax.lax.while_loop(more, again, (jnp.int32(0), blank))[1]
+    return jax.lax.while_loop(more, again, (jnp.int32(0), _zeros_like_output(step, state, phys, model)))[1]
 
 
 @functools.partial(jax.jit, static_argnames=("model", "n_steps"))
@@ -625,8 +629,7 @@ def run_chunk(state: State, phys: Physics, model: Model, n_steps: int,
 
     n_active = n_steps if n_active is None else n_active
     t_stop = jnp.inf if t_stop is None else t_stop
-    shapes = jax.eval_shape(lambda s: step_with_retries(s, phys, model), state)[1]
-    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    blank = _zeros_like_output(step_with_retries, state, phys, model)[1]
 
     def masked(s, i):
         go = (i < n_active) & (s.time < t_stop)

@@ -401,7 +401,7 @@ def test_a_rejected_step_is_taken_again_with_half_the_step():
         kept, rec = step_with_retries(sim.state, sim.physics, sim.model)
         want, want_rec = step(sim.state, sim.physics, sim.model, scale)
         assert float(rec.dt_ratio) == pytest.approx(float(want_rec.dt_ratio), rel=1e-14)
-        for a, b in zip(jax_leaves(kept) + jax_leaves(rec), jax_leaves(want) + jax_leaves(want_rec)):
+        for a, b in zip(_leaves(kept) + _leaves(rec), _leaves(want) + _leaves(want_rec)):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(b).max(initial=0))))
         assert float(rec.max_speed) * float(rec.dt_ratio) * float(sim.physics.dt) > 0  # the flow moves
     assert float(rec.dt_ratio) == 1.0  # the piston's first step is not limited by its speed
@@ -413,7 +413,7 @@ def test_a_rejected_step_is_taken_again_with_half_the_step():
         load_config("piston", base + ["scheme.step_retries=1", "scheme.retry_displacement=0"])
 
 
-def jax_leaves(tree):
+def _leaves(tree):
     import jax
 
     return [np.asarray(x) for x in jax.tree.leaves(tree)]

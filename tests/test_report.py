@@ -128,10 +128,10 @@ def quick_reports(tmp_path_factory):
     done = {}
     for which, (out, proc, stdout, stderr) in runs.items():
         try:
-            code = proc.wait(timeout=2400)
+            code = proc.wait(timeout=1800)
         except subprocess.TimeoutExpired:
             proc.kill()
-            code = "timed out after 2400 s"
+            code = "timed out after 1800 s"
         stdout.close(), stderr.close()
         done[which] = (out, code, (out / "stdout.txt").read_text(), (out / "stderr.txt").read_text())
     return done
