@@ -7,7 +7,7 @@ with 10 mm face taps at 0.20, 0.25, ..., 0.80 of the half-width b, and reads the
   point takes to cross it (10 mm / ċ), its largest value; the mean over the taps at 0.25, 0.5 and 0.75 b;
 * **similarity profile**: in a similarity flow p/(½ρV²) = f(ξ), ξ = x / (ċ t), the same at every time, so each
   tap's averaged signal is one sample of f (through its footprint). Each is put on a common ξ grid (the range
-  every tap up to 0.65 b covers before 0.8 t_chine, ξ ≥ 0.81) and averaged over the taps; its maximum and where it
+  every tap up to 0.65 b covers before 0.8 t_chine, ξ ≥ 0.82) and averaged over the taps; its maximum and where it
   lies. The maximum does not depend on the scale of ξ (ċ), only on the flow being self-similar.
 
 Both are also evaluated on Wagner's composite pressure through the same taps (``wagner_tap_cp``), read the same
@@ -27,12 +27,13 @@ import time
 
 import numpy as np
 
-from jcmps.scenes.slamming import ZHAO_FALTINSEN_CPMAX, wagner_tap_cp
+from jcmps.scenes.slamming import (ZHAO_FALTINSEN_CPMAX, von_karman_force_coefficient, wagner_force_coefficient,
+                                   wagner_tap_cp)
 from jcmps.simulation import Simulation, load_config
 from jcmps.validate import WEDGE_TAP, moving_average
 
 FRACTIONS = [round(0.20 + 0.05 * k, 2) for k in range(13)]
-PROFILE_UP_TO = 0.65  # taps up to this fraction of b cover xi >= 0.81 before 0.8 t_chine
+PROFILE_UP_TO = 0.65  # taps up to this fraction of b cover xi >= 0.82 before 0.8 t_chine
 
 
 def similarity_profile(t, signals, centres, contact_speed: float, t_end: float, grid):
@@ -84,7 +85,7 @@ def main() -> None:
     body = res.body("wedge")
     late = (body["time"] >= 0.25 * t_end) & (body["time"] <= t_end)
     k = float(np.polyfit(body["time"][late], body["fy"][late], 1)[0]) / (sim.config.params.rho * speed**3)
-    cot2 = 1 / math.tan(math.radians(beta)) ** 2
+    k_vk, k_w = von_karman_force_coefficient(beta), wagner_force_coefficient(beta)
     out = {
         "deadrise": beta, "l0": l0, "n_particles": sim.n_particles, "steps": len(t), "wall_s": round(wall, 1),
         "cp_ref_zhao_faltinsen": ref,
@@ -93,7 +94,7 @@ def main() -> None:
         "cp_profile_max": float(np.max(prof)), "cp_profile_xi": float(grid[np.argmax(prof)]),
         "cp_profile_max_composite": float(np.max(prof_c)), "cp_profile_xi_composite": float(grid[np.argmax(prof_c)]),
         "profile_taps": int(use.sum()), "xi_from": float(grid[0]),
-        "force_position": (k - math.pi * cot2) / (math.pi**3 / 4 * cot2 - math.pi * cot2),
+        "force_position": (k - k_vk) / (k_w - k_vk),
     }
     out["cp_time_max_rel_error"] = out["cp_time_max_3_taps"] / ref - 1
     out["cp_profile_rel_error"] = out["cp_profile_max"] / ref - 1
