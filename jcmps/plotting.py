@@ -76,6 +76,21 @@ def comparison(curves, path: str | Path, xlabel: str, ylabel: str, title: str, b
     return _finish(fig, ax, path, xlabel, ylabel, title)
 
 
+def wedge_profile(row: dict, path: str | Path) -> Path:
+    """A wedge entry's face taps in similarity coordinates ξ = x/(ċ t): each tap (grey), their mean, Wagner's
+    composite through the same taps and Zhao & Faltinsen's C_pmax; ``row`` is a ``validate.wedge_run`` result."""
+    grid, prof, prof_c, rows = row["profile_curves"]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for r in rows:
+        ax.plot(grid, r, color="0.7", lw=0.6)
+    ax.plot(grid, prof, color="C0", lw=1.6, label=f"mean of {len(rows)} taps (grey: each tap)")
+    ax.plot(grid, prof_c, color="C1", lw=1.6, label="Wagner composite, same taps")
+    ax.axhline(row["cp_ref"], color="k", ls="--", lw=0.8, label=f"Zhao & Faltinsen C_pmax {row['cp_ref']:g}")
+    ylabel = f"C_p = p / (rho V^2 / 2), {row['tap_length'] * 1e3:g} mm taps"
+    title = f"Wedge {row['deadrise']:g} deg, l0 = {row['l0'] * 1e3:g} mm: face pressure in similarity coordinates"
+    return _finish(fig, ax, Path(path), "xi = x / (c_dot t)", ylabel, title)
+
+
 # --- particle snapshots, reference comparisons and animations -------------------------------------------------
 
 FIELDS = ("p", "phase", "speed")

@@ -446,6 +446,29 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
 WEDGE_RESOLUTIONS = (0.01, 0.0075, 0.005)
 WEDGE_ANGLES = (20.0, 30.0)
 WEDGE_TAP = 0.01  # [m] face-tap length: a 10 mm transducer, the coarsest l0, the same at every resolution
+WEDGE_SENSORS = tuple(round(0.20 + 0.05 * k, 2) for k in range(13))  # sensor and tap centres, fractions of b
+WEDGE_CP_SENSORS = (0.25, 0.5, 0.75)  # the ones whose time maxima give the validation's C_pmax
+WEDGE_PROFILE_UP_TO = 0.65  # taps up to this fraction of b cover xi >= 0.82 before 0.8 t_chine
+
+
+def wedge_overrides(deadrise: float, l0: float) -> list[str]:
+    """The validation's constant-speed entry: gravity off, c_l = 50 m/s, prescribed V, 10 mm taps at WEDGE_SENSORS."""
+    return [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed", f"sensor_tap={WEDGE_TAP}",
+            "params.sensors=[" + ", ".join(map(str, WEDGE_SENSORS)) + "]", "run.progress=false"]
+
+
+def similarity_profile(t, signals, centres, contact_speed: float, t_end: float, grid):
+    """(mean, rows): each tap's signal read at ξ = x_tap / (ċ t), t in (0, t_end], linearly interpolated onto
+    ``grid`` (NaN where a tap has no sample), one row per tap, and the mean of the rows. In a similarity flow
+    p/(½ρV²) = f(ξ) every row samples the same f, so the mean is f averaged over the taps."""
+    ok = (t > 0) & (t <= t_end)
+    rows = []
+    for s, x in zip(signals, centres):
+        xi = x / (contact_speed * t[ok])
+        order = np.argsort(xi)
+        rows.append(np.interp(grid, xi[order], np.asarray(s)[ok][order], left=np.nan, right=np.nan))
+    rows = np.array(rows)
+    return np.mean(rows, axis=0), rows
 
 
 def _fit_through_origin(t, f) -> float:
@@ -453,13 +476,32 @@ def _fit_through_origin(t, f) -> float:
     return float(np.sum(t * f) / np.sum(t * t))
 
 
+def _wedge_profile(t, measured, composite, centres, fractions, contact_speed, t_end) -> dict[str, Any]:
+    """C_pmax read from the taps up to WEDGE_PROFILE_UP_TO b as a similarity profile (``similarity_profile``), and
+    Wagner's composite read the same way; the spread of the taps (their standard deviation over the mean) where the
+    measured profile peaks says how well they collapse onto one profile. ``profile_curves`` holds (ξ grid, mean,
+    composite mean, each tap's row) for plotting."""
+    use = np.asarray(fractions) <= WEDGE_PROFILE_UP_TO + 1e-9
+    if use.sum() < 2:
+        return {}
+    grid = np.linspace(1.01 * np.max(centres[use]) / (contact_speed * t_end), 1.5, 400)
+    prof, rows = similarity_profile(t, measured[use], centres[use], contact_speed, t_end, grid)
+    prof_c, _ = similarity_profile(t, composite[use], centres[use], contact_speed, t_end, grid)
+    top = int(np.nanargmax(prof))
+    return {"profile_curves": (grid, prof, prof_c, rows), "cp_profile_max": float(prof[top]),
+            "cp_profile_xi": float(grid[top]),
+            "cp_profile_tap_spread": float(np.std(rows[:, top]) / prof[top]),
+            "cp_profile_composite_max": float(np.nanmax(prof_c)),
+            "cp_profile_composite_xi": float(grid[int(np.nanargmax(prof_c))]),
+            "profile_taps": int(use.sum()), "profile_xi_from": float(grid[0])}
+
+
 def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     """One constant-speed wedge entry: force slope and sensor C_pmax (see the module docstring)."""
-    from .scenes.slamming import (ZHAO_FALTINSEN_CPMAX, von_karman_force_coefficient, wagner_force_coefficient,
-                                  wagner_tap_cp)
+    from .scenes.slamming import (ZHAO_FALTINSEN_CPMAX, von_karman_force_coefficient, wagner_contact_speed,
+                                  wagner_force_coefficient, wagner_tap_cp)
 
-    base = [f"l0={l0}", f"deadrise={deadrise}", "gravity=0", "cs=50", "motion=prescribed", f"sensor_tap={WEDGE_TAP}",
-            "run.progress=false"]
+    base = wedge_overrides(deadrise, l0)
     probe = _sim("wedge_entry", base, overrides)
     t_end = 0.8 * probe.setup.scales["t_chine"]
     sim = _sim("wedge_entry", base + [f"run.t_end={t_end}", "run.output_interval=0"], overrides)
@@ -473,35 +515,47 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     k = float(np.polyfit(t[late], force[late], 1)[0]) / (prm.rho * prm.speed**3)
     k0 = _fit_through_origin(t[late], force[late]) / (prm.rho * prm.speed**3)
     k_vk, k_w = von_karman_force_coefficient(deadrise), wagner_force_coefficient(deadrise)
-    contact_speed = 0.5 * math.pi * prm.speed / math.tan(math.radians(deadrise))
+    contact_speed = wagner_contact_speed(deadrise, prm.speed)
     window = 2 * l0 / contact_speed
     q = sc["dynamic_pressure"]
     # the run ends on the first step at or after t_end: the peaks are taken up to t_end (before the chines)
     until = t <= t_end
+    fractions = np.asarray(prm.sensors, float)
+    # probe k of each kind sits at fractions[k]; C_pmax from those at WEDGE_CP_SENSORS (all, if none is there)
+    pick = [k for k, f in enumerate(fractions) if np.any(np.isclose(f, WEDGE_CP_SENSORS))]
+    pick = pick or list(range(len(fractions)))
     sensors = [n for n in res.probe_names if "tap_" not in n]
     taps = [n for n in res.probe_names if "tap_" in n]
-    cp = [float(np.max(moving_average(*res.probe(n), window)[until])) / q for n in sensors]
-    cp_raw = [float(np.max(res.probe(n)[1][until])) / q for n in sensors]
-    tap_length = float(sim.config.params.sensor_tap)
-    cp_tap = [float(np.max(moving_average(*res.probe(n), tap_length / contact_speed)[until])) / q for n in taps]
-    cp_tap_raw = [float(np.max(res.probe(n)[1][until])) / q for n in taps]
-    # the same taps, read the same way, in Wagner's composite solution (what they would read in the continuum)
-    centres = {pr.name: pr.x - prm.tank_width / 2 for pr in sim.setup.probes}
-    cp_tap_wagner = [float(np.max(moving_average(t, wagner_tap_cp(t, centres[n], 0.5 * tap_length, deadrise,
-                                                                  prm.speed), tap_length / contact_speed)[until]))
-                     for n in taps]
+    cp = [float(np.max(moving_average(*res.probe(sensors[k]), window)[until])) / q for k in pick]
+    cp_raw = [float(np.max(res.probe(sensors[k])[1][until])) / q for k in pick]
+    tap_length = float(prm.sensor_tap)
+    tap_window = tap_length / contact_speed
+    # every tap's signal averaged over the time Wagner's contact point takes to cross it, and the same taps, read
+    # the same way, in Wagner's composite solution (what they would read in the continuum)
+    centres = np.array([pr.x - prm.tank_width / 2 for pr in sim.setup.probes if "tap_" in pr.name])
+    measured = np.array([moving_average(*res.probe(n), tap_window) / q for n in taps]).reshape(len(taps), len(t))
+    composite = np.array([moving_average(t, wagner_tap_cp(t, x, 0.5 * tap_length, deadrise, prm.speed), tap_window)
+                          for x in centres]).reshape(len(taps), len(t))
+    cp_tap = [float(np.max(measured[k][until])) for k in pick if taps]
+    cp_tap_raw = [float(np.max(res.probe(taps[k])[1][until])) / q for k in pick if taps]
+    cp_tap_wagner = [float(np.max(composite[k][until])) for k in pick if taps]
+    profile = _wedge_profile(t, measured, composite, centres, fractions, contact_speed, t_end) if taps else {}
     # the largest wall-particle pressure on the wedge at each step (it sits at the wetting front, see README)
     face_peak = float(np.median(body["peak_pressure"][late & until])) / q
     ref = ZHAO_FALTINSEN_CPMAX[deadrise]
+    cp_max = float(np.mean(cp_tap)) if taps else float("nan")
+    if profile:
+        profile["cp_profile_rel_error"] = abs(profile["cp_profile_max"] / ref - 1)
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
-            "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": float(np.mean(cp_tap)),
+            "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": cp_max,
             "cp_taps": cp_tap, "cp_taps_raw": cp_tap_raw, "tap_length": tap_length,
             "cp_taps_wagner_composite": cp_tap_wagner,
-            "cp_taps_over_wagner_composite": float(np.mean(cp_tap) / np.mean(cp_tap_wagner)) if taps else float("nan"),
+            "cp_taps_over_wagner_composite": cp_max / float(np.mean(cp_tap_wagner)) if taps else float("nan"),
+            **profile,
             "cp_max_2l0_sensors": float(np.mean(cp)), "cp_sensors": cp, "cp_sensors_raw": cp_raw,
-            "cp_face_peak_median": face_peak, "cp_ref": ref, "cp_rel_error": abs(float(np.mean(cp_tap)) / ref - 1),
+            "cp_face_peak_median": face_peak, "cp_ref": ref, "cp_rel_error": abs(cp_max / ref - 1),
             "cp_rel_error_2l0_sensors": abs(float(np.mean(cp)) / ref - 1),
             "curve": (t[until] / sc["t_chine"],
                       moving_average(t, force, window)[until] / (k_w * prm.rho * prm.speed**3 * sc["t_chine"]))}
@@ -520,8 +574,12 @@ def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float =
         plotting.comparison(curves, Path(out_dir) / "wedge_force.png", "t / t_chine (Wagner)",
                             "F / F_Wagner(t_chine), averaged over 2 l0",
                             "Wedge entry at constant speed: vertical force per unit span")
+        for r in finest:
+            if "profile_curves" in r:
+                plotting.wedge_profile(r, Path(out_dir) / f"wedge_profile_{r['deadrise']:g}deg.png")
     for r in rows:
         r.pop("curve", None)
+        r.pop("profile_curves", None)
     return {
         "metric": "relative error of C_pmax vs Zhao & Faltinsen at the finest l0, worst deadrise",
         "value": worst,

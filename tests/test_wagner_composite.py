@@ -59,3 +59,31 @@ def test_tap_reads_the_face_average():
     mean = np.mean(wagner_composite_cp(xs, 0.02, beta))
     assert wagner_tap_cp([0.02], 0.5 * c, half, beta)[0] == pytest.approx(mean, rel=1e-4)
     assert wagner_tap_cp(t, 0.5 * c, half, beta)[0] == 0.0  # no contact yet
+
+
+def test_contact_speed_is_wagners():
+    from jcmps.scenes.slamming import wagner_contact_speed
+
+    assert wagner_contact_speed(30.0, 2.0) == pytest.approx(math.pi / math.tan(math.radians(30.0)), rel=1e-14)
+
+
+def test_similarity_profile_recovers_the_profile_of_a_self_similar_signal():
+    """Taps at different x reading p = f(x/(ċ t)) all trace f: their mean on the ξ grid is f (to interpolation),
+    its peak is f's, and every row agrees with the others where it has samples."""
+    from jcmps.validate import similarity_profile
+
+    def f(xi):
+        return 7.0 * np.exp(-((xi - 1.0) / 0.15) ** 2)
+
+    cdot, t_end = 2.7, 0.05
+    t = np.linspace(0.0, t_end, 4001)
+    centres = np.array([0.03, 0.05, 0.08, 0.1])
+    signals = [f(x / (cdot * np.maximum(t, 1e-12))) for x in centres]
+    grid = np.linspace(1.01 * centres.max() / (cdot * t_end), 1.5, 300)
+    mean, rows = similarity_profile(t, signals, centres, cdot, t_end, grid)
+    assert rows.shape == (4, 300)
+    assert np.max(np.abs(mean - f(grid))) < 1e-3
+    assert np.max(mean) == pytest.approx(7.0, rel=1e-3) and grid[np.argmax(mean)] == pytest.approx(1.0, abs=0.01)
+    # a grid point no tap reaches before t_end is NaN, not extrapolated
+    _, rows_out = similarity_profile(t, signals, centres, cdot, t_end, np.array([0.5 * grid[0]]))
+    assert np.isnan(rows_out[-1, 0])

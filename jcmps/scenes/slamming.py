@@ -105,6 +105,11 @@ def wagner_force_coefficient(beta_deg: float) -> float:
     return math.pi**3 / 4 / math.tan(math.radians(beta_deg)) ** 2
 
 
+def wagner_contact_speed(beta_deg: float, speed: float = 1.0) -> float:
+    """ċ = (π/2) V cot β: the speed of Wagner's contact point c(t) = ċ t on a wedge entering at constant V."""
+    return 0.5 * math.pi * speed / math.tan(math.radians(beta_deg))
+
+
 def von_karman_force_coefficient(beta_deg: float) -> float:
     """F / (ρ V³ t) of von Kármán's theory, π cot²β."""
     return math.pi / math.tan(math.radians(beta_deg)) ** 2
@@ -129,7 +134,7 @@ def wagner_composite_cp(x, t, beta_deg: float, speed: float = 1.0):
     ``x`` is the horizontal distance from the keel [m] (an array), ``t`` the time since first contact [s].
     """
     x = np.abs(np.asarray(x, float))
-    cdot = 0.5 * math.pi * speed / math.tan(math.radians(beta_deg))
+    cdot = wagner_contact_speed(beta_deg, speed)
     c = cdot * t
     delta = math.pi * speed**2 * c / (8 * cdot**2)
     target = math.pi * (x - c) / delta
@@ -186,7 +191,7 @@ def build_wedge(p: WedgeParams) -> SceneSetup:
         raise ConfigError(f"params.sensor_tap must be >= 0, got {p.sensor_tap!r}")
     probes = _surface_sensors(vertices, p.sensors, p.l0, 0, "wedge_", p.sensor_tap)
     lower, upper = geometry.domain(p.tank_width, geometry.snap(wall_height, p.l0), p.l0, headroom=p.half_width)
-    contact_speed = 0.5 * math.pi * p.speed / math.tan(math.radians(p.deadrise))
+    contact_speed = wagner_contact_speed(p.deadrise, p.speed)
     return SceneSetup(
         pos=pos, kind=kind, phase=phase, vel=vel, l0=p.l0, phases=(water,), probes=probes, lower=lower,
         upper=upper, u_ref=max(p.speed, contact_speed), gravity=(0.0, -p.gravity), body=body, normal=normal,
