@@ -18,6 +18,7 @@ object; ``--out`` writes a PNG of the profile, each tap's trace and the composit
 Usage::
 
     PYTHONPATH=. python3 benchmarks/wedge_profile.py [--deadrise 30] [--l0 0.005] [--out wedge_profile.png]
+        [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -40,9 +41,11 @@ def main() -> None:
     ap.add_argument("--deadrise", type=float, default=30.0)
     ap.add_argument("--l0", type=float, default=0.005)
     ap.add_argument("--out", default=None, help="PNG of the profile")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override after the validation's own (repeatable), e.g. --set cs=100")
     args = ap.parse_args()
-    r = wedge_run(args.deadrise, args.l0)
-    out = {key: r[key] for key in KEYS}
+    r = wedge_run(args.deadrise, args.l0, args.set)
+    out = {key: r[key] for key in KEYS} | {"overrides": args.set}
     out["cp_max_composite"] = float(np.mean(r["cp_taps_wagner_composite"]))
     print(json.dumps(out))
     if args.out:

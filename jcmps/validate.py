@@ -35,7 +35,12 @@
   (``cp_face_peak_median``: the load of the wetting-front particle, the spike that a shrinking footprint follows);
   and what the same taps, read the same way, give in Wagner's composite solution (``cp_taps_wagner_composite``,
   ``jcmps.scenes.slamming.wagner_tap_cp``; their peak is below (π²/4) cot²β where the peak is narrower than a
-  tap) with the ratio of the measured tap mean to it (``cp_taps_over_wagner_composite``).
+  tap) with the ratio of the measured tap mean to it (``cp_taps_over_wagner_composite``). The run carries 13 taps,
+  every 0.05 b from 0.20 to 0.80 b; the ten up to 0.65 b are also read as a similarity profile
+  (``similarity_profile``: each averaged tap signal at ξ = x/(ċ t), ξ ≥ 0.82, averaged over the taps), reported as
+  ``cp_profile_max`` at ``cp_profile_xi``, the taps' relative spread there (``cp_profile_tap_spread``: how well
+  they collapse onto one profile) and the composite read the same way (``cp_profile_composite_max``); with
+  ``--out``, ``wedge_profile_<β>deg.png`` draws it at the finest l0.
 * ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
   air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
   exponent, the cushion pressure (the mean pressure of the gas under the plate, region ``cushion``; the plate's
