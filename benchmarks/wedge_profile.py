@@ -5,7 +5,9 @@ c_l = 50 m/s, up to 0.8 t_chine, 10 mm face taps at 0.20, 0.25, ..., 0.80 of the
 readings of C_pmax:
 
 * **time maxima** (the validation's C_pmax): each tap's signal averaged over the time Wagner's contact point takes
-  to cross it (10 mm / ċ), its largest value; the mean over the taps at 0.25, 0.5 and 0.75 b;
+  to cross it (10 mm / ċ), its largest value; the mean over the taps at 0.25, 0.5 and 0.75 b, over the ten up
+  to 0.65 b (``cp_max_profile_taps``, whose peaks all pass before 0.8 t_chine) and over all 13
+  (``cp_time_max_all_taps``): whether the three are typical;
 * **similarity profile**: in a similarity flow p/(½ρV²) = f(ξ), ξ = x / (ċ t), the same at every time, so each
   tap's averaged signal is one sample of f (through its footprint). Each is put on a common ξ grid (the range
   every tap up to 0.65 b covers before 0.8 t_chine, ξ ≥ 0.82) and averaged over the taps; its maximum, where it
@@ -33,7 +35,8 @@ from jcmps.validate import wedge_run
 
 KEYS = ("deadrise", "l0", "n_particles", "steps", "run_wall_s", "cp_ref", "cp_max", "cp_rel_error",
         "cp_profile_max", "cp_profile_xi", "cp_profile_tap_spread", "cp_profile_composite_max",
-        "cp_profile_composite_xi", "cp_profile_rel_error", "profile_taps", "profile_xi_from", "position")
+        "cp_profile_composite_xi", "cp_profile_rel_error", "profile_taps", "profile_xi_from",
+        "cp_max_profile_taps", "cp_rel_error_profile_taps", "position", "cp_taps_all")
 
 
 def main() -> None:
@@ -47,6 +50,7 @@ def main() -> None:
     r = wedge_run(args.deadrise, args.l0, args.set)
     out = {key: r[key] for key in KEYS} | {"overrides": args.set}
     out["cp_max_composite"] = float(np.mean(r["cp_taps_wagner_composite"]))
+    out["cp_time_max_all_taps"] = float(np.mean(list(r["cp_taps_all"].values())))
     print(json.dumps(out))
     if args.out:
         plotting.wedge_profile(r, args.out)

@@ -39,7 +39,9 @@
   every 0.05 b from 0.20 to 0.80 b; the ten up to 0.65 b are also read as a similarity profile
   (``similarity_profile``: each averaged tap signal at ξ = x/(ċ t), ξ ≥ 0.82, averaged over the taps), reported as
   ``cp_profile_max`` at ``cp_profile_xi``, the taps' relative spread there (``cp_profile_tap_spread``: how well
-  they collapse onto one profile) and the composite read the same way (``cp_profile_composite_max``); with
+  they collapse onto one profile) and the composite read the same way (``cp_profile_composite_max``); the mean of
+  the same ten taps' time maxima (``cp_max_profile_taps``, the validation's reading over ten taps rather than
+  three) and every tap's time maximum (``cp_taps_all``) are beside it; with
   ``--out``, ``wedge_profile_<β>deg.png`` draws it at the finest l0.
 * ``plate_cushion``: a plate falling onto water with and without air (``plate_drop``): peak plate pressure with
   air against without and against ρ_l c_l V, the peak against impact speed at three speeds with its fitted
@@ -551,12 +553,17 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     cp_max = float(np.mean(cp_tap)) if taps else float("nan")
     if profile:
         profile["cp_profile_rel_error"] = abs(profile["cp_profile_max"] / ref - 1)
+        # the validation's reading (each tap's time maximum) over the same taps: a mean over ten taps, not three
+        ten = [float(np.max(m[until])) for f, m in zip(fractions, measured) if f <= WEDGE_PROFILE_UP_TO + 1e-9]
+        profile["cp_max_profile_taps"] = float(np.mean(ten))
+        profile["cp_rel_error_profile_taps"] = abs(float(np.mean(ten)) / ref - 1)
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
             "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": cp_max,
             "cp_taps": cp_tap, "cp_taps_raw": cp_tap_raw, "tap_length": tap_length,
             "cp_taps_wagner_composite": cp_tap_wagner,
+            "cp_taps_all": {f"{f:g}": float(np.max(m[until])) for f, m in zip(fractions, measured)},
             "cp_taps_over_wagner_composite": cp_max / float(np.mean(cp_tap_wagner)) if taps else float("nan"),
             **profile,
             "cp_max_2l0_sensors": float(np.mean(cp)), "cp_sensors": cp, "cp_sensors_raw": cp_raw,
