@@ -125,9 +125,10 @@ def accuracy_cases(quick: bool) -> list[AccuracyCase]:
         AccuracyCase("piston", "relative error of the gas-spring period vs 2 pi / omega",
                      _piston(0.08 if quick else 0.12), (0.01, 0.00625, 0.005), (0.01, 0.005, 0.0025),
                      variants=MULTIPHASE_VARIANTS),
-        AccuracyCase("wedge_force", "relative error of C_pmax vs Zhao & Faltinsen, 20 deg wedge at constant V",
-                     _wedge, (0.015, 0.01, 0.0075), (0.01, 0.0075, 0.005), error_key="cp_rel_error",
-                     extra=("position", "force_slope")),
+        # the 2 l0 face sensors: at l0 = 15 and 10 mm a 10 mm face tap (the validation's C_pmax) holds 0 or 1 particle
+        AccuracyCase("wedge_force", "relative error of C_pmax (2 l0 face sensors) vs Zhao & Faltinsen, 20 deg wedge",
+                     _wedge, (0.015, 0.01, 0.0075), (0.01, 0.0075, 0.005), error_key="cp_rel_error_2l0_sensors",
+                     extra=("position", "force_slope", "cp_rel_error")),
     ]
 
 
