@@ -3,7 +3,7 @@
     jcmps run [SCENE] [--out FILE.h5] [--plot FILE.png] [--set key=value ...]
     jcmps run --resume FILE.h5
     jcmps scenes
-    jcmps validate CASE [--json] [--out DIR] [--set key=value ...]
+    jcmps validate CASE [--json] [--out DIR] [--set key=value ...] [--resolutions L0,L0,...]
     jcmps report accuracy|stability [--quick] --out DIR
     jcmps fit SCENE --probe NAME --data FILE|lobovsky:SENSOR[:band] --free NAME=LO:HI [...] [--steps N] ...
     jcmps sweep SWEEP.toml --out DIR [--devices N] [--sequential] [--coordinator HOST:PORT --num-processes N
@@ -44,6 +44,9 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--out", default=None, help="folder for the comparison PNGs")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    v.add_argument("--resolutions", default=None, metavar="L0,L0,...",
+                   help="the l0 series of a convergence case (piston, wedge_wagner), coarsest first, e.g. "
+                        "0.005,0.0025,0.00125: the metric is read at the finest")
     rp = sub.add_parser("report", help="work-precision (accuracy) or stability report: CSV, JSON and PNGs")
     rp.add_argument("which", choices=("accuracy", "stability"))
     rp.add_argument("--quick", action="store_true", help="the short version (CI runs it)")
@@ -252,9 +255,10 @@ def _cmd_scenes(args) -> int:
 
 
 def _cmd_validate(args) -> int:
-    from .validate import run_case
+    from .validate import parse_resolutions, run_case
 
-    res = run_case(args.case, args.overrides, args.out)
+    resolutions = parse_resolutions(args.resolutions) if args.resolutions is not None else None
+    res = run_case(args.case, args.overrides, args.out, resolutions)
     if args.json:
         print(json.dumps(res))
     else:

@@ -9,7 +9,8 @@
 * ``dambreak_ko``: surge front Z = x/L against Koshizuka & Oka's (1996) own MPS result, RMS |ΔZ| for T ≤ 3
   (T = t √(2g/L)); the RMS against their experiment is reported beside it, not tuned to.
 * ``piston``: a liquid column on a gas layer in a closed channel; period of the gas pressure against
-  2π/ω, ω² = ρ_g Cs_g²/(ρ_l h e0), at l0 = 5, 2.5, 1.25 mm (e0/l0 = 10, 20, 40).
+  2π/ω, ω² = ρ_g Cs_g²/(ρ_l h e0), at l0 = 5, 2.5, 1.25 mm (e0/l0 = 10, 20, 40; ``--resolutions`` replaces the
+  series).
 * ``gas_column``: the same channel, the liquid striking at V = 1 m/s with Δt resolving the gas acoustics; the
   pressure behind the acoustic front at mid-height against ρ_g Cs_g V.
 * ``two_layer``: gas over liquid in a closed tank at rest (no Dirichlet row), 1 s: the bottom pressure,
@@ -22,7 +23,7 @@
   against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
   (at the pocket's pressure peak), and the largest change of each phase's area.
 * ``wedge_wagner``: a wedge entering still water at constant V (gravity off, c_l = 50 m/s, i.e. Mach 0.02), deadrise
-  20° and 30°, l0 = 10, 7.5, 5 mm, up to 0.8 of the time the Wagner contact point needs to reach the chines: the
+  20° and 30°, l0 = 10, 7.5, 5 mm (``--resolutions`` replaces the series), up to 0.8 of the time the Wagner contact point needs to reach the chines: the
   force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last three quarters of the run; the through-origin fit
   F = k t is reported beside it) against von Kármán's π cot²β and Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
   and C_pmax from three face taps at 0.25, 0.5 and 0.75 b (``jcmps.probes``: 10 mm transducers, the force on the
@@ -254,11 +255,12 @@ def piston_resolution(l0: float, overrides=None, t_end: float = 0.12) -> tuple[d
     return row, (t, p)
 
 
-def piston(overrides=None, out_dir: Path | None = None, tolerance: float = 0.03) -> dict[str, Any]:
+def piston(overrides=None, out_dir: Path | None = None, tolerance: float = 0.03,
+           resolutions=PISTON_RESOLUTIONS) -> dict[str, Any]:
     """Liquid piston on a gas layer: oscillation period of the gas pressure vs 2π/ω at three resolutions."""
     rows, curves = [], []
     n_particles = 0
-    for l0 in PISTON_RESOLUTIONS:
+    for l0 in resolutions:
         row, (t, p) = piston_resolution(l0, overrides)
         rows.append(row)
         curves.append((t / row["period_ref_s"], p, f"l0 = {l0:g} m", "line"))
@@ -573,10 +575,11 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
                       moving_average(t, force, window)[until] / (k_w * prm.rho * prm.speed**3 * sc["t_chine"]))}
 
 
-def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float = 0.15) -> dict[str, Any]:
+def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float = 0.15,
+                 resolutions=WEDGE_RESOLUTIONS) -> dict[str, Any]:
     """Wedge entry at constant speed: force between von Kármán and Wagner, C_pmax vs Zhao & Faltinsen."""
-    rows = [wedge_run(beta, l0, overrides) for beta in WEDGE_ANGLES for l0 in WEDGE_RESOLUTIONS]
-    finest = [r for r in rows if r["l0"] == WEDGE_RESOLUTIONS[-1]]
+    rows = [wedge_run(beta, l0, overrides) for beta in WEDGE_ANGLES for l0 in resolutions]
+    finest = [r for r in rows if r["l0"] == resolutions[-1]]
     worst = max(r["cp_rel_error"] for r in finest)
     between = all(0.0 <= r["position"] <= 1.0 for r in finest)
     if out_dir:
@@ -696,14 +699,41 @@ CASES: dict[str, Callable[..., dict[str, Any]]] = {
 }
 
 
-def run_case(name: str, overrides=None, out_dir: str | Path | None = None) -> dict[str, Any]:
-    """Run validation case ``name`` and return its JSON-ready result."""
+CONVERGENCE_CASES = ("piston", "wedge_wagner")  # the cases that run a series of l0 (``resolutions``)
+
+
+def parse_resolutions(text: str) -> tuple[float, ...]:
+    """``"0.005,0.0025"`` → (0.005, 0.0025): positive l0 [m], coarsest first; a clear ConfigError otherwise."""
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ConfigError(f"--resolutions {text!r}: expected comma-separated spacings in metres, "
+                          "e.g. 0.005,0.0025") from None
+    if len(values) < 2:
+        raise ConfigError(f"--resolutions {text!r}: give at least two spacings, so that a convergence is measured")
+    if any(not (v > 0 and math.isfinite(v)) for v in values):
+        raise ConfigError(f"--resolutions {text!r}: every spacing must be positive and finite")
+    if any(b >= a for a, b in zip(values, values[1:])):
+        raise ConfigError(f"--resolutions {text!r}: list the spacings from coarsest to finest, each below the last")
+    return values
+
+
+def run_case(name: str, overrides=None, out_dir: str | Path | None = None,
+             resolutions: tuple[float, ...] | None = None) -> dict[str, Any]:
+    """Run validation case ``name`` and return its JSON-ready result. ``resolutions`` (coarsest first) replaces
+    the l0 series of a convergence case (``CONVERGENCE_CASES``); the metric is read at the last, finest one."""
     if name not in CASES:
         raise ConfigError(f"unknown validation case {name!r}; cases: {', '.join(CASES)}")
+    extra = {}
+    if resolutions is not None:
+        if name not in CONVERGENCE_CASES:
+            raise ConfigError(f"--resolutions applies to {', '.join(CONVERGENCE_CASES)}, not {name!r} "
+                              "(set its single spacing with --set l0=...)")
+        extra["resolutions"] = tuple(resolutions)
     if out_dir:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    res = CASES[name](overrides=overrides, out_dir=Path(out_dir) if out_dir else None)
+    res = CASES[name](overrides=overrides, out_dir=Path(out_dir) if out_dir else None, **extra)
     wall = time.perf_counter() - t0
     return {"case": name, "metric": res.pop("metric"), "value": res.pop("value"), "tolerance": res.pop("tolerance"),
             "passed": res.pop("passed"), "wall_s": round(wall, 2), "n_particles": res.pop("n_particles"), **res}

@@ -69,3 +69,33 @@ def test_piston_period_converges_with_resolution():
     errors = [r["rel_error"] for r in res["resolutions"]]
     assert res["passed"], res
     assert errors[0] > errors[1] > errors[2], errors
+
+
+@pytest.mark.parametrize("text, words", [("0.005", "at least two"), ("0.005,abc", "comma-separated"),
+                                         ("0.005,-0.0025", "positive"), ("0.0025,0.005", "coarsest to finest"),
+                                         ("0.005,0.005", "coarsest to finest")])
+def test_bad_resolutions_are_refused_with_the_reason(text, words):
+    from jcmps.config import ConfigError
+    from jcmps.validate import parse_resolutions
+
+    with pytest.raises(ConfigError, match=words):
+        parse_resolutions(text)
+
+
+def test_resolutions_reach_the_convergence_case_and_only_it(monkeypatch, capsys):
+    """``jcmps validate piston --resolutions A,B`` runs the case on that l0 series; a single-spacing case refuses
+    the option (exit 2, naming the cases that take it)."""
+    from jcmps import cli, validate
+
+    seen = {}
+
+    def fake_piston(overrides=None, out_dir=None, resolutions=validate.PISTON_RESOLUTIONS):
+        seen["resolutions"] = resolutions
+        return {"metric": "m", "value": 0.0, "tolerance": 1.0, "passed": True, "n_particles": 1}
+
+    monkeypatch.setitem(validate.CASES, "piston", fake_piston)
+    assert cli.main(["validate", "piston", "--json", "--resolutions", "0.01,0.005"]) == 0
+    assert seen["resolutions"] == (0.01, 0.005)
+    assert cli.main(["validate", "hydrostatic", "--resolutions", "0.01,0.005"]) == 2
+    assert "applies to piston, wedge_wagner" in capsys.readouterr().err
+    assert cli.main(["validate", "piston", "--resolutions", "0.005,0.01"]) == 2
