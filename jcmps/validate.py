@@ -23,9 +23,10 @@
   against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
   (at the pocket's pressure peak), and the largest change of each phase's area.
 * ``wedge_wagner``: a wedge entering still water at constant V (gravity off, c_l = 50 m/s, i.e. Mach 0.02), deadrise
-  20° and 30°, l0 = 10, 7.5, 5 mm (``--resolutions`` replaces the series), up to 0.8 of the time the Wagner contact point needs to reach the chines: the
-  force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last three quarters of the run; the through-origin fit
-  F = k t is reported beside it) against von Kármán's π cot²β and Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
+  20° and 30°, l0 = 5, 2.5, 1.25 mm (``--resolutions`` replaces the series), up to 0.8 of the time the Wagner
+  contact point needs to reach the chines: the force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last
+  three quarters of the run; the through-origin fit F = k t is reported beside it) against von Kármán's π cot²β and
+  Wagner's (π³/4) cot²β, reported as its position between them (0 = von Kármán, 1 = Wagner);
   and C_pmax from three face taps at 0.25, 0.5 and 0.75 b (``jcmps.probes``: 10 mm transducers, the force on the
   wall particles within 5 mm of the tap centre over their length, the same footprint at every l0): each tap's peak
   of its signal averaged over the time Wagner's contact point takes to cross the tap (10 mm / ċ), the mean over the
@@ -452,7 +453,10 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
     }
 
 
-WEDGE_RESOLUTIONS = (0.01, 0.0075, 0.005)
+# halving l0 down to 1.25 mm, where the jet root (thickness δ ≈ 0.053 c at 30°, 0.021 c at 20°) is δ/l0 =
+# 1.3–4.1 (30°) and 0.5–1.6 (20°) over the taps up to 0.65 b; at 10 and 7.5 mm a 10 mm tap holds one or two
+# wall particles
+WEDGE_RESOLUTIONS = (0.005, 0.0025, 0.00125)
 WEDGE_ANGLES = (20.0, 30.0)
 WEDGE_TAP = 0.01  # [m] face-tap length: a 10 mm transducer, the coarsest l0, the same at every resolution
 WEDGE_SENSORS = tuple(round(0.20 + 0.05 * k, 2) for k in range(13))  # sensor and tap centres, fractions of b
