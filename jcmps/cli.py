@@ -40,7 +40,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="continue a killed run from the last snapshot in FILE.h5 (its own configuration)")
     sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     v = sub.add_parser("validate", help="run a validation case")
-    v.add_argument("case", help="hydrostatic, dambreak_ko, dambreak_lobovsky, piston, gas_column")
+    v.add_argument("case", help="hydrostatic, dambreak_ko, dambreak_lobovsky, piston, gas_column, two_layer, "
+                                "liquid_impact, wedge_wagner or plate_cushion")
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--out", default=None, help="folder for the comparison PNGs")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")

@@ -99,3 +99,12 @@ def test_resolutions_reach_the_convergence_case_and_only_it(monkeypatch, capsys)
     assert cli.main(["validate", "hydrostatic", "--resolutions", "0.01,0.005"]) == 2
     assert "applies to piston, wedge_wagner" in capsys.readouterr().err
     assert cli.main(["validate", "piston", "--resolutions", "0.005,0.01"]) == 2
+
+
+def test_validate_help_names_every_case():
+    from jcmps import cli, validate
+
+    parser = cli._parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices["validate"]
+    case_help = next(a for a in sub._actions if a.dest == "case").help
+    assert all(name in case_help for name in validate.CASES), case_help
