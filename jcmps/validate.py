@@ -58,6 +58,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from pathlib import Path
@@ -549,7 +550,8 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     measured = np.array([moving_average(*res.probe(n), tap_window) / q for n in taps]).reshape(len(taps), len(t))
     composite = np.array([moving_average(t, wagner_tap_cp(t, x, 0.5 * tap_length, deadrise, prm.speed), tap_window)
                           for x in centres]).reshape(len(taps), len(t))
-    cp_tap = [float(np.max(measured[k][until])) for k in pick if taps]
+    tap_max = [float(np.max(m[until])) for m in measured]  # each tap's time maximum, the validation's reading
+    cp_tap = [tap_max[k] for k in pick if taps]
     cp_tap_raw = [float(np.max(res.probe(taps[k])[1][until])) / q for k in pick if taps]
     cp_tap_wagner = [float(np.max(composite[k][until])) for k in pick if taps]
     profile = _wedge_profile(t, measured, composite, centres, fractions, contact_speed, t_end) if taps else {}
@@ -560,16 +562,16 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
     if profile:
         profile["cp_profile_rel_error"] = abs(profile["cp_profile_max"] / ref - 1)
         # the validation's reading (each tap's time maximum) over the same taps: a mean over ten taps, not three
-        ten = [float(np.max(m[until])) for f, m in zip(fractions, measured) if f <= WEDGE_PROFILE_UP_TO + 1e-9]
-        profile["cp_max_profile_taps"] = float(np.mean(ten))
-        profile["cp_rel_error_profile_taps"] = abs(float(np.mean(ten)) / ref - 1)
+        ten = float(np.mean([m for f, m in zip(fractions, tap_max) if f <= WEDGE_PROFILE_UP_TO + 1e-9]))
+        profile["cp_max_profile_taps"] = ten
+        profile["cp_rel_error_profile_taps"] = abs(ten / ref - 1)
     return {"deadrise": deadrise, "l0": l0, "n_particles": sim.n_particles, "steps": len(t),
             "wall_s": round(res.wall_s, 2), **_timing(res), "force_slope": k, "von_karman": k_vk, "wagner": k_w,
             "position": (k - k_vk) / (k_w - k_vk), "force_slope_through_origin": k0,
             "position_through_origin": (k0 - k_vk) / (k_w - k_vk), "cp_max": cp_max,
             "cp_taps": cp_tap, "cp_taps_raw": cp_tap_raw, "tap_length": tap_length,
             "cp_taps_wagner_composite": cp_tap_wagner,
-            "cp_taps_all": {f"{f:g}": float(np.max(m[until])) for f, m in zip(fractions, measured)},
+            "cp_taps_all": {f"{f:g}": m for f, m in zip(fractions, tap_max)},
             "cp_taps_over_wagner_composite": cp_max / float(np.mean(cp_tap_wagner)) if taps else float("nan"),
             **profile,
             "cp_max_2l0_sensors": float(np.mean(cp)), "cp_sensors": cp, "cp_sensors_raw": cp_raw,
@@ -703,7 +705,8 @@ CASES: dict[str, Callable[..., dict[str, Any]]] = {
 }
 
 
-CONVERGENCE_CASES = ("piston", "wedge_wagner")  # the cases that run a series of l0 (``resolutions``)
+# the cases that run a series of l0: those that take ``resolutions``
+CONVERGENCE_CASES = tuple(n for n, f in CASES.items() if "resolutions" in inspect.signature(f).parameters)
 
 
 def parse_resolutions(text: str) -> tuple[float, ...]:
