@@ -1,6 +1,6 @@
 """One run of the ``liquid_impact`` validation (with gas, or ``--no-gas``), read the way the validation reads it.
 
-With gas: the centre-wall peak (and the records around it), the pocket probe's peak mean pressure against the
+With gas: the centre-wall peak (and the records around it), the pocket's peak volume-mean pressure against the
 linear EOS at its measured area, ρ_g c_g² (N l0²/A − 1) (``jcmps.validate.pocket_eos``, as the validation reads it), the step
 count, the smallest adaptive step and the stop message. Without gas: the centre peak and its ratio to
 ρ_l c_l V. A screening aid for gas-row options (which do not act on the no-gas run).

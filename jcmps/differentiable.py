@@ -55,9 +55,9 @@ class GradientError(RuntimeError):
 
 
 class Outputs(NamedTuple):
-    """What a rollout returns: per-step time (n,), probe pressures (n, n_probes), region values (n, n_regions, 3)
-    (mean pressure, area, count), surge front (n,), the final state, non-differentiable diagnostics, and the fluid
-    force on each rigid body (n, n_bodies, 2)."""
+    """What a rollout returns: per-step time (n,), probe pressures (n, n_probes), region values (n, n_regions, 4)
+    (mean pressure, area, count, volume-weighted mean pressure), surge front (n,), the final state,
+    non-differentiable diagnostics, and the fluid force on each rigid body (n, n_bodies, 2)."""
 
     time: jax.Array
     probes: jax.Array

@@ -43,6 +43,10 @@ SNAPSHOT_META = ("n_left", "cell_capacity", "max_neighbors")
 BODY_FIELDS = ("time", "x", "y", "u", "v", "fx", "fy", "peak_pressure")
 
 
+# per region probe: its particle mean pressure, area, particle count and volume-weighted mean pressure, with time
+REGION_FIELDS = ("time", "pressure", "area", "count", "pressure_volume_mean")
+
+
 def _series(group, name, dtype=np.float64, width: int | None = None):
     shape, maxshape = ((0,), (None,)) if width is None else ((0, width), (None, width))
     chunks = (1024,) if width is None else (1, width)
@@ -109,7 +113,7 @@ class Writer:
         self.region_ds = {}
         for name in self.region_names:
             g = pg.create_group(name)
-            self.region_ds[name] = tuple(_series(g, k) for k in ("time", "pressure", "area", "count"))
+            self.region_ds[name] = tuple(_series(g, k) for k in REGION_FIELDS)
         self.phase_names = list(phase_names)
         phg = self.f.create_group("phases")
         self.phase_ds = {}

@@ -8,8 +8,11 @@ particle carries p = 0). Its footprint is a physical size, independent of l0, so
 average over the tap as l0 → 0, while a one-particle load of fixed pressure contributes ∝ l0 / 2R and vanishes.
 The surge front is the largest x of any active liquid particle (the leading edge of a dam-break surge).
 A region probe (a gas pocket, say) reports the mean pressure of the particles of one phase inside a box, their
-area Σ l0² / (1 + s(n_i/n0 − 1)) (the trapped volume per unit span in 2D) and their number (so that N l0² / area − 1
-is the pocket's mean volumetric strain, and ρ0 Cs² times it the pressure its equation of state gives).
+area A = Σ A_i, A_i = l0² / (1 + s(n_i/n0 − 1)) (the trapped volume per unit span in 2D), their number N (so that
+N l0² / A − 1 is the pocket's mean volumetric strain, and ρ0 Cs² times it the pressure its equation of state gives)
+and their volume-weighted mean pressure p̄_V = Σ p_i A_i / A. For the linear EOS p_i = ρ0 Cs² (l0²/A_i − 1),
+p̄_V = ρ0 Cs² (N l0²/A − 1) exactly, however unevenly the pocket is strained; the particle mean Σ p_i / N is not
+(it exceeds the EOS of the summed area by the strain's spread).
 """
 
 from __future__ import annotations
@@ -60,7 +63,8 @@ def surge_front(pos, liquid):
 
 @dataclass(frozen=True)
 class RegionProbe:
-    """Mean pressure and area of phase ``phase`` inside the box [x0, x1] × [y0, y1]."""
+    """Mean pressure, area, count and volume-weighted mean pressure of phase ``phase`` inside the box
+    [x0, x1] × [y0, y1]."""
 
     name: str
     x0: float
@@ -71,13 +75,16 @@ class RegionProbe:
 
 
 def region_values(regions: tuple[RegionProbe, ...], pos, p, area, phase, fluid):
-    """(n_regions, 3): mean pressure [Pa], area [m²] and particle count of each region's phase inside its box."""
+    """(n_regions, 4): mean pressure [Pa], area [m²], particle count and volume-weighted mean pressure
+    Σ p_i A_i / Σ A_i [Pa] of each region's phase inside its box."""
     if not regions:
-        return jnp.zeros((0, 3))
+        return jnp.zeros((0, 4))
     out = []
     for rg in regions:
         m = fluid & (phase == rg.phase) & (pos[0] >= rg.x0) & (pos[0] <= rg.x1) & (pos[1] >= rg.y0) & (pos[1] <= rg.y1)
         count = jnp.sum(m)
         mean_p = jnp.sum(jnp.where(m, p, 0.0)) / jnp.maximum(count, 1)
-        out.append(jnp.stack([mean_p, jnp.sum(jnp.where(m, area, 0.0)), count.astype(mean_p.dtype)]))
+        total = jnp.sum(jnp.where(m, area, 0.0))
+        volume_p = jnp.sum(jnp.where(m, p * area, 0.0)) / jnp.where(total > 0, total, 1.0)
+        out.append(jnp.stack([mean_p, total, count.astype(mean_p.dtype), volume_p]))
     return jnp.stack(out)

@@ -208,6 +208,10 @@ class Result:
         """(time, number of particles) of a region probe's phase inside its box."""
         return self.records.time, self.records.regions[:, self.region_names.index(name), 2]
 
+    def region_volume_pressure(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(time, volume-weighted mean pressure Σ p_i A_i / Σ A_i [Pa]) of a region probe's phase inside its box."""
+        return self.records.time, self.records.regions[:, self.region_names.index(name), 3]
+
     def phase_count(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(time, number of active fluid particles) of a phase."""
         return self.records.time, self.records.phase_count[:, self.phase_names.index(name)]

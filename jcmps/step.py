@@ -100,7 +100,7 @@ class StepRecord(NamedTuple):
 
     time: jax.Array
     probes: jax.Array  # (n_probes,)
-    regions: jax.Array  # (n_regions, 3): mean pressure, area, particle count
+    regions: jax.Array  # (n_regions, 4): mean pressure, area, particle count, volume-weighted mean pressure
     phase_area: jax.Array  # (n_phases,)
     phase_count: jax.Array  # (n_phases,) active fluid particles of each phase
     front: jax.Array

@@ -20,8 +20,8 @@
   difference over ρ_l g h_l); the drift of the gas level, the phases' area changes and the largest speed.
 * ``liquid_impact``: a liquid body with a curved front (compressible liquid, c_l resolved by Δt) hits a wall in
   void and through gas: the no-gas peak wall pressure against the acoustic value ρ_l c_l V, the peak with gas
-  against the peak without, the gas-pocket pressure against its equation of state at the pocket's measured area
-  (at the pocket's pressure peak), and the largest change of each phase's area.
+  against the peak without, the gas-pocket pressure (its volume-weighted mean) against its equation of state at
+  the pocket's measured area (at the pocket's pressure peak), and the largest change of each phase's area.
 * ``wedge_wagner``: a wedge entering still water at constant V (gravity off, c_l = 50 m/s, i.e. Mach 0.02), deadrise
   20° and 30°, l0 = 5, 2.5, 1.25 mm (``--resolutions`` replaces the series), up to 0.8 of the time the Wagner
   contact point needs to reach the chines: the force rate k = (dF/dt)/(ρ V³) (a straight-line fit over the last
@@ -389,6 +389,11 @@ def _impact_run(gas: bool, overrides) -> tuple[Simulation, Any, str | None]:
     return (sim, *_run_to_stop(sim))
 
 
+def _largest(series) -> float:
+    """The largest value of a per-step record (nan for a run without records)."""
+    return float(np.max(series)) if len(series) else float("nan")
+
+
 def _area_change(res, names) -> dict[str, float]:
     out = {}
     for name in names:
@@ -398,15 +403,27 @@ def _area_change(res, names) -> dict[str, float]:
 
 
 def pocket_eos(res, prm) -> dict[str, Any]:
-    """The pocket probe at its peak mean pressure p against the linear gas EOS at the pocket's measured area,
-    p_EOS = ρ_g c_g² (N l0²/A − 1) (N gas particles in the pocket region, A their summed area)."""
-    _, p_pocket = res.probe("pocket")
+    """The pocket's pressure at its peak against the linear gas EOS at the pocket's measured area,
+    p_EOS = ρ_g c_g² (N l0²/A − 1) (N gas particles in the pocket region, A their summed area).
+
+    The pocket's pressure is its volume-weighted mean p̄_V = Σ p_i A_i / A (``jcmps.probes``): the continuum's mean
+    over the pocket, and the one mean that equals p_EOS whenever each particle follows the EOS, however unevenly the
+    pocket is strained. The particle mean Σ p_i / N, which exceeds p_EOS by the strain's spread, is reported beside
+    it.
+    """
+    _, p_pocket = res.region_volume_pressure("pocket")
+    _, p_mean = res.probe("pocket")
     _, area = res.region_area("pocket")
     _, count = res.region_count("pocket")
     k = int(np.argmax(p_pocket))
     p_eos = prm.rho_gas * prm.cs_gas**2 * (count[k] * prm.l0**2 / area[k] - 1.0)
+
+    def off_eos(p):
+        return float(abs(p / p_eos - 1)) if p_eos else float("inf")
+
     return {"pocket_peak_pa": float(p_pocket[k]), "pocket_eos_pa": float(p_eos),
-            "pocket_eos_rel_error": float(abs(p_pocket[k] / p_eos - 1)) if p_eos else float("inf"),
+            "pocket_eos_rel_error": off_eos(p_pocket[k]),
+            "pocket_particle_mean_pa": float(p_mean[k]), "pocket_particle_mean_rel_error": off_eos(p_mean[k]),
             "pocket_particles": int(count[k]), "pocket_area_m2": float(area[k]),
             "at_time_s": float(res.records.time[k])}
 
@@ -419,8 +436,8 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
     acoustic = sim_v.setup.scales["acoustic"]
     # the centre sensor (wall_0) sees the first, one-dimensional contact; off-centre sensors see the expanding
     # contact edge, where a curved front can exceed rho_l c_l V (their peaks are reported beside it)
-    peak_v = float(np.max(res_v.records.probes[:, 0])) if len(res_v.records.time) else float("nan")
-    peak_g = float(np.max(res_g.records.probes[:, 0])) if len(res_g.records.time) else float("nan")
+    peak_v = _largest(res_v.records.probes[:, 0])
+    peak_g = _largest(res_g.records.probes[:, 0])
     sensor_peaks = {name: float(np.max(res_v.probe(name)[1])) for name in res_v.probe_names}
     ratio = peak_v / acoustic
     eos = pocket_eos(res_g, prm) if len(res_g.records.time) else {}
@@ -431,7 +448,8 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
         curves = [(res_v.records.time * 1e3, res_v.records.probes[:, 0] / acoustic, "no gas, centre", "line")]
         if len(res_g.records.time):
             curves.append((res_g.records.time * 1e3, res_g.records.probes[:, 0] / acoustic, "gas, centre", "line"))
-            curves.append((res_g.records.time * 1e3, res_g.probe("pocket")[1] / acoustic, "gas pocket", "line"))
+            curves.append((res_g.records.time * 1e3, res_g.region_volume_pressure("pocket")[1] / acoustic,
+                           "gas pocket (volume mean)", "line"))
         plotting.comparison(curves, Path(out_dir) / "liquid_impact.png", "t [ms]", "p / (rho_l c_l V)",
                             "Liquid impact on a wall, with and without gas")
     return {
@@ -448,6 +466,7 @@ def liquid_impact(overrides=None, out_dir: Path | None = None, tolerance: float 
         "stopped_no_gas": stop_v,
         "stopped_gas": stop_g,
         "steps": {"no_gas": len(res_v.records.time), "gas": len(res_g.records.time)},
+        "n_ratio_max": {"no_gas": _largest(res_v.records.n_ratio_max), "gas": _largest(res_g.records.n_ratio_max)},
         "area_change": {"no_gas": _area_change(res_v, res_v.phase_names), "gas": _area_change(res_g, res_g.phase_names)},
         **eos,
         "n_particles": sim_g.n_particles,

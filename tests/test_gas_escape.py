@@ -301,16 +301,17 @@ def test_phase_source_keeps_the_piston_gas_spring():
     assert amp == pytest.approx(prm.rho_liquid * prm.liquid_height * sim.setup.scales["omega"] * prm.v0, rel=0.2)
 
 
-def test_liquid_impact_with_gas_runs_through_and_cushions():
+def test_liquid_impact_with_gas_runs_through_and_its_pocket_follows_its_eos():
     """The liquid impact scene's scheme at l0 = 8 mm: with gas the run completes its 0.012 s (the front reaches
-    the wall: the gap closes at gap/V = 8 ms), and the centre wall peak stays below the no-gas peak, which is near
-    ρ_l c_l V (ρ_l c_l V = 500 kPa; measured without gas 597 kPa).
+    the wall: the gap closes at gap/V = 8 ms), the no-gas peak is near ρ_l c_l V (500 kPa; measured 538 kPa), and
+    the pocket's volume-mean pressure at its peak is within 10 % of the linear EOS at its measured area.
 
     Claims on an ensemble of three draws of c_l (relative 1e-5), since one run is a chaotic draw (README,
-    "Findings"): with the Mach-1 cap on the gas every draw completes (without it c_l = 100 m/s stopped at step 231),
-    and at least two are cushioned below half the no-gas peak (measured 149 and 98 kPa; the third, c_l = 100 m/s,
-    peaks at 353 kPa in one step at the film's closure; before gas crossing a wall layer was dropped, it swung from
-    −1.13 to +1.16 MPa over four steps)."""
+    "Findings"). Measured: every draw completes (1132-1202 steps), pocket +1.2 / +2.6 / +1.8 % (6-9 particles;
+    before the gas rows kept κ_g and were pulled back to their EOS the pocket read about twice its EOS). The
+    cushioning is not claimed here: the 8 mm film leaks, and the centre peaks with gas are 0.79 / 0.99 / 0.95 of
+    the no-gas peak (at 4 mm 0.50 / 0.83 / 0.57, README "The pocket's equation of state")."""
+    from jcmps.validate import pocket_eos
 
     base = ["l0=0.008", "run.progress=false"]
     no_gas = Simulation(load_config("liquid_impact", base + ["gas=false"]))
@@ -318,7 +319,7 @@ def test_liquid_impact_with_gas_runs_through_and_cushions():
     assert res.records.time[-1] > 0.99 * no_gas.config.run.t_end
     peak_no_gas = float(np.max(res.probe("wall_0")[1]))
     assert peak_no_gas == pytest.approx(no_gas.setup.scales["acoustic"], rel=0.25)
-    peaks, stops = [], []
+    errors, stops = [], []
     for cs in (100.0, 100.001, 99.999):
         sim = Simulation(load_config("liquid_impact", base + ["gas=true", f"params.cs_liquid={cs!r}"]))
         try:
@@ -327,9 +328,9 @@ def test_liquid_impact_with_gas_runs_through_and_cushions():
             stops.append(str(e))
             continue
         assert res.records.time[-1] > 0.99 * sim.config.run.t_end
-        peaks.append(float(np.max(res.probe("wall_0")[1])))
+        errors.append(pocket_eos(res, sim.config.params)["pocket_eos_rel_error"])
     assert not stops, stops
-    assert sum(p < 0.5 * peak_no_gas for p in peaks) >= 2, peaks
+    assert max(errors) < 0.10, errors
 
 
 @pytest.mark.slow

@@ -169,6 +169,29 @@ def test_pocket_region_counts_its_gas_particles():
     assert abs(eos["pocket_eos_pa"]) < 0.01 * prm.rho_gas * prm.cs_gas**2
 
 
+def test_volume_weighted_pocket_pressure_is_the_eos_of_the_summed_area():
+    """Particles that each follow the linear EOS, p_i = ρ0 c² (l0²/A_i − 1), however unevenly strained: the region's
+    volume-weighted mean Σ p_i A_i / Σ A_i is ρ0 c² (N l0²/ΣA − 1) exactly; the particle mean exceeds it by the
+    strain's spread (Jensen: mean of 1/A_i above 1/mean A_i); particles outside the box or of another phase do
+    not count."""
+    from jcmps.probes import RegionProbe, region_values
+
+    rng = np.random.default_rng(3)
+    n, l0, bulk = 60, 0.004, 1.2 * 340.0**2
+    pos = jnp.asarray(rng.uniform(0.0, 0.1, (2, n)))
+    area = jnp.asarray(l0**2 / rng.uniform(1.0, 2.0, n))  # strains from 0 to 1: a pocket squeezed unevenly
+    p = bulk * (l0**2 / area - 1.0)
+    phase = jnp.asarray(rng.integers(0, 2, n), jnp.int32)
+    region = RegionProbe("pocket", 0.02, 0.0, 0.08, 0.1, 1)
+    mean_p, total, count, volume_p = np.asarray(region_values((region,), pos, p, area, phase, jnp.ones(n, bool))[0])
+    inside = np.asarray((pos[0] >= 0.02) & (pos[0] <= 0.08) & (phase == 1))
+    assert count == inside.sum() > 10
+    assert total == pytest.approx(float(np.asarray(area)[inside].sum()), rel=1e-12)
+    eos = bulk * (count * l0**2 / total - 1.0)
+    assert volume_p == pytest.approx(eos, rel=1e-12)
+    assert mean_p > 1.02 * eos
+
+
 def test_closed_domain_compatibility_only_shifts_the_pressure_level():
     """Without a Dirichlet row the κ-weighted correction makes Σ S vanish, and the solution moves by a uniform
     constant (A·1 = κ/Δt²): every pressure difference, hence the flow, is unchanged."""

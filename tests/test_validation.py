@@ -71,6 +71,23 @@ def test_piston_period_converges_with_resolution():
     assert errors[0] > errors[1] > errors[2], errors
 
 
+@pytest.mark.slow
+def test_liquid_impact_completes_with_its_pocket_on_its_eos():
+    """``jcmps validate liquid_impact`` (l0 = 4 mm, c_l = 100 m/s): both runs complete, the no-gas centre peak is
+    within 25 % of ρ_l c_l V and the pocket's volume-mean pressure at its peak is within 10 % of the linear EOS at
+    its measured area. Measured (three c_l draws): no gas 1.113 / 1.114 / 1.113 ρ_l c_l V; pocket +0.9 / +0.8 /
+    +0.7 % (particle mean +6.1 / +7.0 / +4.4 %).
+
+    The cushioning (peak with gas below the no-gas peak) is the case's other criterion, and it is reported, not
+    asserted here: over the draws measured with this scheme the ratio was 0.50 / 0.83 / 0.57, and 0.997 in a run of
+    the same settings on an earlier tree (README, "The pocket's equation of state"), a margin that one chaotic draw
+    can cross."""
+    res = _case("liquid_impact")
+    assert res["stopped_no_gas"] is None and res["stopped_gas"] is None, (res["stopped_no_gas"], res["stopped_gas"])
+    assert abs(res["peak_ratio_no_gas"] - 1) < 0.25, res["peak_ratio_no_gas"]
+    assert res["pocket_eos_rel_error"] < 0.10, (res["pocket_eos_rel_error"], res["cushion_ratio"])
+
+
 @pytest.mark.parametrize("text, words", [("0.005", "at least two"), ("0.005,abc", "comma-separated"),
                                          ("0.005,-0.0025", "positive"), ("0.0025,0.005", "coarsest to finest"),
                                          ("0.005,0.005", "coarsest to finest")])

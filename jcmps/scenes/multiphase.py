@@ -14,7 +14,8 @@ keep negative gauge pressures (a gas expands below the ambient pressure).
   through gas onto the flat bottom of an open tank (the Braeunig et al. 2009 type of impact); ``gas = false``
   runs the same body in void. A compressible liquid (finite ``cs_liquid``, resolved by the time step) bounds the
   no-gas impact pressure by the acoustic value ρ_l c_l V; the gas trapped under the front cushions it. Its scheme
-  (``LIQUID_IMPACT``) adds the phase-consistent source at liquid rows and the escaping-gas switches.
+  (``LIQUID_IMPACT``) adds the phase-consistent source at liquid rows, the escaping-gas switches, and gas rows that
+  keep the gas's own κ and are pulled back to their EOS (so that the trapped pocket follows its EOS).
 """
 
 from __future__ import annotations
@@ -65,7 +66,14 @@ DAM_BREAK_AIR = {**ESCAPING_GAS, "shifting": 0.2, "shifting_max": 0.3, "shifting
 # 1.21 ρ_l c_l V (MULTIPHASE: 1.20).
 # Its wall rows take the liquid's compressibility (wall_kappa): with rigid rows the no-gas peak is a one-step spike
 # growing as the step shrinks (1.21 / 1.99 rho_l c_l V at dt = 2e-5 / 1e-5 s), with it a smooth pulse (1.11 / 1.23).
-LIQUID_IMPACT = {**ESCAPING_GAS, "interface_source": "phase", "wall_kappa": True}
+# Its gas follows its own EOS (measured, see README "The pocket's equation of state"): gas rows keep κ_g (the
+# mixture κ on liquid rows only; on gas rows it made the thin pocket read 1.8-1.9 times its EOS), and a gas
+# particle whose n has drifted from n0 (1 + κ_g p / s) at its own pressure is pulled back with weight 0.1 whatever
+# its (Dn/Dt)^k (the published ECS scales its correction by it); a step whose fastest particle would move more
+# than 0.5 l0 is taken again with half the step (at most 3 times). Three c_l draws at l0 = 4 mm complete with the
+# pocket's volume-mean pressure within 0.9 % of its EOS at its measured area.
+LIQUID_IMPACT = {**ESCAPING_GAS, "interface_source": "phase", "wall_kappa": True, "mixture_kappa_rows": "liquid",
+                 "gas_ecs_band": "self", "gas_density_relaxation": 0.1, "step_retries": 3}
 
 
 def _ecs_bounds(p) -> tuple[float, float]:
@@ -307,8 +315,10 @@ register(
         RunOptions(t_end=0.012, courant=0.5, output_interval=0.001, chunk_steps=50),
         "liquid body with a curved front hitting a wall through gas (gas=false: in void); peak vs rho_l c_l V",
         LIQUID_IMPACT,
-        # at the film's closure gas particles read 2.43-2.62 n0 for 0-7 steps and separate again (three c_l draws
-        # at l0 = 4 mm, measured with the guard off); a collapse jumps past 7 n0 in one step
-        solver={"max_n_ratio": 3.0},
+        # gas that follows its EOS sits at n0 (1 + p / (s ρ_g c_g²)) (s = 0.81, ρ_g c_g² = 139 kPa): 3 n0 at
+        # 225 kPa, under the acoustic pressure ρ_l c_l V = 500 kPa, so a guard at 3 n0 stops on compressed gas
+        # (the three c_l draws at l0 = 4 mm reach 2.81, 3.14 and 2.96 n0 and complete); a collapse jumps past
+        # 7 n0 in one step (measured with the guard off)
+        solver={"max_n_ratio": 5.0},
     )
 )
