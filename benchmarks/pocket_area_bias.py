@@ -60,7 +60,10 @@ def main() -> None:
     for d in (0.8, 0.63):
         for rows in (2, 3, 5, 10):
             true, solver, voronoi, count = strip_areas(d, rows)
-            strain = lambda area: count / area - 1.0  # noqa: E731  (N l0² / A − 1, l0 = 1)
+
+            def strain(area, count=count):
+                return count / area - 1.0  # N l0² / A − 1, l0 = 1
+
             print(json.dumps({"d_over_l0": d, "rows": rows, "strain_true": round(strain(true), 4),
                               "solver_area_over_true": round(solver / true, 4),
                               "voronoi_area_over_true": round(voronoi / true, 4),
