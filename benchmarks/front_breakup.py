@@ -27,6 +27,7 @@ import h5py
 import numpy as np
 
 from jcmps.particles import FLUID, WALL
+from jcmps.scenes.multiphase import build_liquid_impact
 from jcmps.simulation import load_config
 
 
@@ -36,7 +37,8 @@ def snapshot_rows(path: str, every: float):
         if cfg.scene != "liquid_impact":
             raise SystemExit(f"{path} is a {cfg.scene!r} run, not liquid_impact")
         p = cfg.params
-        centre, radius = p.tank_width / 2, 2 * p.l0
+        sensor = build_liquid_impact(p).probes[0]  # wall_0, the centre sensor the validation reads
+        centre, radius = sensor.x, sensor.radius
         snaps = f["snapshots"]
         times = snaps["time"][:]
         last = -np.inf
@@ -49,7 +51,7 @@ def snapshot_rows(path: str, every: float):
             liquid = (kind == FLUID) & (phase == 0)
             front = p.gap + p.l0 / 2 - p.speed * t
             near_axis = liquid & (np.abs(x - centre) < 0.02)
-            at_sensor = np.hypot(x - centre, y) < radius
+            at_sensor = np.hypot(x - centre, y - sensor.y) < radius
             walls, fluid = at_sensor & (kind == WALL), at_sensor & (kind == FLUID)
 
             def span(mask):
