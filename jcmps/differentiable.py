@@ -103,8 +103,17 @@ def _phase_index(sim: Simulation, gas: bool, name: str) -> int:
 
 
 def default_chunk(n_steps: int) -> int:
-    """Checkpoint chunk length L ≈ √n (memory O(√n))."""
-    return max(1, int(round(math.sqrt(n_steps))))
+    """Checkpoint chunk length L ≈ √n (memory O(√n)): of the divisors of n, the one with the smallest L + n/L (the
+    states kept plus the steps recomputed at once) when that is at most 1.25 times the cost of L = round(√n);
+    else round(√n).
+
+    A divisor leaves no shorter last chunk, which would be a second copy of the step (forward and backward) in the
+    compiled program: 50 steps run as 5 × 10 rather than 7 × 7 + 1.
+    """
+    root = max(1, int(round(math.sqrt(n_steps))))
+    cost = root + math.ceil(n_steps / root)
+    best = min((d for d in range(1, n_steps + 1) if n_steps % d == 0), key=lambda d: (d + n_steps // d, d))
+    return best if best + n_steps // best <= 1.25 * cost else root
 
 
 class Rollout:

@@ -216,9 +216,21 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
     )
 
 
-def asymmetry(pairs: Pairs, re: float, n0: float, include=None):
-    """|(1/n0) Σ_j w_ij r_ij / r| — zero for a full, symmetric neighbourhood; large at a free surface."""
+def asymmetry_vector(pairs: Pairs, re: float, n0: float = 1.0, include=None):
+    """A_i = (1/n0) Σ_j w_ij r_ij / r over the neighbours in ``include``, as (A_x, A_y)."""
     w = pair_weights(pairs, re, include) / n0
-    ax = jnp.sum(w * pairs.dx * pairs.inv_r, axis=1)
-    ay = jnp.sum(w * pairs.dy * pairs.inv_r, axis=1)
+    return jnp.sum(w * pairs.dx * pairs.inv_r, axis=1), jnp.sum(w * pairs.dy * pairs.inv_r, axis=1)
+
+
+def asymmetry(pairs: Pairs, re: float, n0: float, include=None):
+    """|A_i| (``asymmetry_vector``): zero for a full, symmetric neighbourhood; large at a free surface."""
+    ax, ay = asymmetry_vector(pairs, re, n0, include)
     return jnp.sqrt(ax * ax + ay * ay)
+
+
+def outward_normal(pairs: Pairs, re: float, include=None):
+    """The outward normal n̂_i = −A_i/|A_i| of ``asymmetry_vector`` (0 where A_i = 0) and |A_i|, with n0 = 1."""
+    ax, ay = asymmetry_vector(pairs, re, 1.0, include)
+    size = jnp.sqrt(ax * ax + ay * ay)
+    safe = jnp.where(size > 0, size, 1.0)
+    return -ax / safe, -ay / safe, size

@@ -183,15 +183,13 @@ def slot_major(system: PPESystem, j):
 def slot_matvec(coef_t, j_t, y):
     """Â y = y − Σ_k â_{i,k} y_{j(i,k)}, accumulated one neighbour slot k at a time from slot-major (K, N) arrays.
 
-    The same product as ``matvec`` up to summation order. XLA fuses the K unrolled gather–multiply–add terms into
-    one pass over contiguous rows of â and j, without the N × K temporary of gathered y that ``matvec``'s row
-    reduction writes and reads back. Measured single-threaded on the spun-up dam break (2-core CPU, 32 MiB L3):
-    0.29 against 0.36 ms at 19 604 rows, 1.34 against 1.52 ms at 71 576, 8.0 against 23.6 ms at 272 720, where
-    the temporary no longer fits in the cache."""
-    acc = y
-    for k in range(j_t.shape[0]):
-        acc = acc - coef_t[k] * y[j_t[k]]
-    return acc
+    The same product as ``matvec`` up to summation order, without the N × K temporary of gathered y that
+    ``matvec``'s row reduction writes and reads back (single-threaded on the spun-up dam break, 2-core CPU, 32 MiB
+    L3: 0.29 against 0.36 ms at 19 604 rows, 8.0 against 23.6 ms at 272 720, where the temporary no longer fits in
+    the cache). The slots are a ``fori_loop``, not K unrolled terms: the same sums in the same order, a twelfth of
+    the program (every step program holds several products), 5–6 s less compile time per step program, and the
+    same time per step (docs/benchmarks.md)."""
+    return jax.lax.fori_loop(0, j_t.shape[0], lambda k, acc: acc - coef_t[k] * y[j_t[k]], y)
 
 
 def _lineax_solver(opts: SolverOptions, atol):

@@ -244,8 +244,13 @@ def piston_resolution(l0: float, overrides=None, t_end: float = 0.12) -> tuple[d
     T = oscillation_period(t, p)
     T_ref = sim.setup.scales["period"]
     _, area_gas = res.phase_area("gas")
-    row = {"l0": sim.setup.l0, "e0_over_l0": sim.config.params.gas_thickness / sim.setup.l0, "period_s": T,
-           "period_ref_s": T_ref, "rel_error": abs(T / T_ref - 1),
+    prm = sim.config.params
+    # the pressure amplitude against rho_l h omega v0 (the liquid column's momentum against the gas spring)
+    amplitude = 0.5 * float(np.max(p) - np.min(p)) / (prm.rho_liquid * prm.liquid_height * sim.setup.scales["omega"]
+                                                      * prm.v0)
+    row = {"l0": sim.setup.l0, "e0_over_l0": prm.gas_thickness / sim.setup.l0, "period_s": T,
+           "period_ref_s": T_ref, "rel_error": abs(T / T_ref - 1), "amplitude_ratio": amplitude,
+           "converged": bool(np.all(res.records.converged)),
            "gas_area_change": float(np.max(np.abs(area_gas / area_gas[0] - 1))),
            "max_speed": float(np.max(res.records.max_speed)), "wall_s": round(res.wall_s, 2),
            "steps": len(t), "n_particles": sim.n_particles, **_timing(res)}
@@ -661,10 +666,13 @@ def plate_run(air: bool, speed: float, overrides):
     return sim, res, stop, peak, balance
 
 
-def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float = 0.01) -> dict[str, Any]:
-    """Flat plate on water with and without the air cushion (see the module docstring)."""
+def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float = 0.01,
+                  speeds: tuple[float, ...] = PLATE_SPEEDS) -> dict[str, Any]:
+    """Flat plate on water with and without the air cushion (see the module docstring): with air at ``speeds``,
+    in void at the middle one; the peak's speed exponent needs three speeds."""
     runs = []
-    for air, speed in [(False, PLATE_SPEEDS[1])] + [(True, v) for v in PLATE_SPEEDS]:
+    middle = speeds[len(speeds) // 2]
+    for air, speed in [(False, middle)] + [(True, v) for v in speeds]:
         sim, res, stop, peak, balance = plate_run(air, speed, overrides)
         prm = sim.config.params
         row = {"air": air, "speed": speed, "peak_pa": peak, "acoustic_pa": sim.setup.scales["acoustic"],
@@ -678,7 +686,7 @@ def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float 
             cushion = float(np.max(p_cushion)) if len(p_cushion) else float("nan")
             row.update({"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min, "cushion_peak_pa": cushion})
         runs.append(row)
-        if out_dir and speed == PLATE_SPEEDS[1]:
+        if out_dir and speed == middle:
             b = res.body("plate")
             plotting.comparison([(b["time"] * 1e3, b["peak_pressure"] / 1e3, "largest plate pressure", "line"),
                                  (res.records.time * 1e3, res.records.probes[:, 0] / 1e3, "centre sensor", "line")],
@@ -740,12 +748,13 @@ def parse_resolutions(text: str) -> tuple[float, ...]:
 
 
 def run_case(name: str, overrides=None, out_dir: str | Path | None = None,
-             resolutions: tuple[float, ...] | None = None) -> dict[str, Any]:
+             resolutions: tuple[float, ...] | None = None, **options) -> dict[str, Any]:
     """Run validation case ``name`` and return its JSON-ready result. ``resolutions`` (coarsest first) replaces
-    the l0 series of a convergence case (``CONVERGENCE_CASES``); the metric is read at the last, finest one."""
+    the l0 series of a convergence case (``CONVERGENCE_CASES``); the metric is read at the last, finest one.
+    ``options`` go to the case's function as they are (e.g. ``speeds`` of ``plate_cushion``)."""
     if name not in CASES:
         raise ConfigError(f"unknown validation case {name!r}; cases: {', '.join(CASES)}")
-    extra = {}
+    extra = dict(options)
     if resolutions is not None:
         if name not in CONVERGENCE_CASES:
             raise ConfigError(f"--resolutions applies to {', '.join(CONVERGENCE_CASES)}, not {name!r} "

@@ -12,8 +12,26 @@ distinct step programs, and their executables (each with its own memory mappings
 whole run; the slow run once ended in a segmentation fault inside a compiled chunk after about 250 tests.
 """
 
+import os
+import tempfile
+
 import jax
 import pytest
+
+
+def pytest_configure(config):
+    """One on-disk compilation cache for the test session (an empty temporary folder, so CI starts cold).
+
+    Tests in different modules, and the command-line runs some of them start as subprocesses, build the same step
+    programs (same scene, shapes and scheme); with the in-memory caches cleared per module, the disk cache keeps
+    each compiled program once for the whole session.
+    """
+    cache = tempfile.mkdtemp(prefix="jcmps-test-xla-")
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    # the command-line runs the tests start as subprocesses share it
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = cache
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
 
 
 def pytest_addoption(parser):

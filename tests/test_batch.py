@@ -131,26 +131,43 @@ def test_sharded_batch_equals_member_by_member_runs(sharded):
     assert steps[0] == steps[1] == 24 and steps[3] == 12 and steps[4] == 48  # own step counts, masked
 
 
-def test_unstable_member_fails_alone_with_its_cause(sharded):
+def test_unstable_member_fails_alone_with_its_cause(tmp_path):
+    """Two members in one program on this process's device: the one that blows up (3 m/s onto the gas layer piles
+    gas particles up at step 22) fails at the step and with the cause it has when run alone, frozen at its last
+    good state; the other completes (the five-member sweep on two devices, against each member run alone, is the
+    slow tier's, below)."""
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP.split("list = [")[0] + "list = [{ initial_speed = 0.05, cs_gas = 340.0 }, { initial_speed = 3.0 }]\n")
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "batch")]) == 0
+    index = json.loads((tmp_path / "batch" / "sweep.json").read_text())
+    members = index["members_table"]
+    assert [m["status"] for m in members] == ["complete", "failed"]
+    assert index["failed"] == 1 and index["complete"] == 1 and index["groups"] == 1
+    bad = members[1]
+    # the step and cause of the member run alone (step 22, the number density: the slow tier's sharded sweep
+    # compares with that run itself)
+    assert bad["message"].startswith("step 22: ") and "number density" in bad["message"] and bad["steps"] == 21
+    import h5py
+
+    with h5py.File(tmp_path / "batch" / bad["file"], "r") as f:
+        assert f.attrs["status"] == "failed" and f.attrs["message"] == bad["message"]
+        assert f.attrs["sweep.initial_speed"] == 3.0
+        assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
+        assert f["solver/time"].shape[0] == 21
+
+
+@pytest.mark.slow
+def test_unstable_member_of_the_sharded_sweep_fails_alone_with_its_cause(sharded):
     res, d = sharded
     members = res["members"]
     assert [m["status"] for m in members] == ["complete", "complete", "failed", "complete", "complete"]
     bad = members[2]
     assert bad["ref_status"] == "failed"
-    # the same step and cause as the member run alone; the particle named may be its mirror image (the piston is
-    # symmetric, and the two hold the same n to 1e-14)
     strip = lambda s: re.sub(r"particle \d+", "particle #", s)  # noqa: E731
     assert bad["message"].startswith("step 22: ") and strip(bad["message"]) == strip(bad["ref_message"])
     assert "number density" in bad["message"] and bad["steps"] == 21
     index = json.loads((d / "batch" / "sweep.json").read_text())
     assert index["failed"] == 1 and index["complete"] == 4
-    import h5py
-
-    with h5py.File(d / "batch" / bad["file"], "r") as f:
-        assert f.attrs["status"] == "failed" and f.attrs["message"] == bad["message"]
-        assert f.attrs["sweep.initial_speed"] == 3.0
-        assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
-        assert f["solver/time"].shape[0] == 21
 
 
 @pytest.mark.slow

@@ -34,8 +34,11 @@ def gas_loss(o):
     return jnp.mean(o.probes[:, 0] ** 2) / 1e4
 
 
-@pytest.mark.parametrize("param,step", [("cs_gas", None), ("ecs_min", 1e-6), ("ecs_max", 1e-6),
-                                        ("cs_liquid", None), ("nu_liquid", None), ("initial_speed", None)])
+# the default tier checks one parameter of each kind (gas EOS, ECS band, initial state); the others, the slow tier
+@pytest.mark.parametrize("param,step", [("cs_gas", None), pytest.param("ecs_min", 1e-6, marks=pytest.mark.slow),
+                                        ("ecs_max", 1e-6), pytest.param("cs_liquid", None, marks=pytest.mark.slow),
+                                        pytest.param("nu_liquid", None, marks=pytest.mark.slow),
+                                        ("initial_speed", None)])
 def test_piston_gradients_match_finite_differences(piston, param, step):
     ro, vals = piston
     r = fd_check(ro, gas_loss, vals, param, abs_step=step)

@@ -54,6 +54,7 @@ def test_gas_ecs_band_is_inactive_inside_and_continuous_at_the_edges():
         assert float(ref[0]) == pytest.approx(float(expect), rel=1e-12)
 
 
+@pytest.mark.slow  # the default tier's coarse piston (tests/test_validation_smoke.py) holds period and amplitude
 def test_piston_period_matches_the_gas_spring():
     """omega^2 = rho_g Cs^2 / (rho_l h e0) within 3 % at e0/l0 = 20 (1:833 density ratio)."""
     sim = Simulation(load_config("piston", ["l0=0.0025", "v0=0.005", "run.t_end=0.12", "run.progress=false"]))
@@ -70,6 +71,7 @@ def test_piston_period_matches_the_gas_spring():
     assert np.max(np.abs(area / area[0] - 1)) < 0.01
 
 
+@pytest.mark.slow  # the same case, at the same l0, is the default tier's coarse gas column
 def test_struck_gas_column_jump():
     res = gas_column()
     assert res["passed"], res

@@ -17,6 +17,10 @@ L0 = 0.01
 N_SIDE = 20
 
 
+# the solve as a step calls it, compiled (op by op, a solve of many CG iterations takes tens of seconds)
+jitted_solve = jax.jit(ppe.solve, static_argnums=(3, 5))
+
+
 def test_float64_enabled():
     assert jnp.zeros(1).dtype == jnp.float64
 
@@ -441,7 +445,7 @@ def unscaled_residual(d, p):
 def test_ppe_solve_reaches_the_tolerance(sysdata, tol):
     system, j = sysdata["system"], sysdata["pairs"].j
     n = system.rhs.shape[0]
-    sol = ppe.solve(system, j, jnp.zeros(n), SolverOptions(method="cg", tol=tol, max_iters=2000, density_tol=0.0))
+    sol = jitted_solve(system, j, jnp.zeros(n), SolverOptions(method="cg", tol=tol, max_iters=2000, density_tol=0.0))
     assert bool(sol.converged)
     assert float(sol.residual) <= tol
     # The reported residual is the scaled one.
@@ -461,8 +465,8 @@ def test_ppe_gmres_agrees_with_cg(sysdata):
     system, j = sysdata["system"], sysdata["pairs"].j
     n = system.rhs.shape[0]
     guess = jnp.asarray(np.random.default_rng(9).uniform(0, 50, n))
-    cg = ppe.solve(system, j, guess, SolverOptions(method="cg", tol=1e-11, density_tol=0.0))
-    gm = ppe.solve(system, j, guess, SolverOptions(method="gmres", tol=1e-11, max_iters=5000, density_tol=0.0))
+    cg = jitted_solve(system, j, guess, SolverOptions(method="cg", tol=1e-11, density_tol=0.0))
+    gm = jitted_solve(system, j, guess, SolverOptions(method="gmres", tol=1e-11, max_iters=5000, density_tol=0.0))
     assert bool(cg.converged) and bool(gm.converged)
     assert float(gm.residual) <= 1e-11
     assert rel_err(gm.p, cg.p) <= 1e-6

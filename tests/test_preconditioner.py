@@ -24,6 +24,10 @@ L0 = 0.01
 RE = 3.1
 
 
+# the solve as a step calls it, compiled (op by op, a solve of many CG iterations takes tens of seconds)
+jitted_solve = jax.jit(ppe.solve, static_argnums=(3, 5))
+
+
 def system_on_grid(n=24, jitter=0.15, seed=3, dt=1e-3):
     """A jittered n × n block of water under air with a free surface on top, its neighbour grid and cells."""
     rng = np.random.default_rng(seed)
@@ -136,8 +140,8 @@ def test_multigrid_coarse_operators_are_galerkin_products(sysgrid):
 def test_preconditioned_solve_matches_plain_cg(sysgrid, kind, f32):
     system, j, cells, shape = sysgrid
     guess = jnp.zeros_like(system.rhs)
-    plain = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner="none", density_tol=0.0), cells, shape)
-    pre = ppe.solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner=kind, multigrid_float32=f32, density_tol=0.0),
+    plain = jitted_solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner="none", density_tol=0.0), cells, shape)
+    pre = jitted_solve(system, j, guess, SolverOptions(tol=1e-11, preconditioner=kind, multigrid_float32=f32, density_tol=0.0),
                     cells, shape)
     assert bool(plain.converged) and bool(pre.converged) and float(pre.residual) <= 1e-11
     p0 = np.asarray(plain.p)

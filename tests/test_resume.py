@@ -17,7 +17,7 @@ from jcmps import io
 from jcmps.config import ConfigError
 from jcmps.simulation import resume
 
-ARGS = ["dam_break_ko", "--no-progress", "--set", "run.t_end=0.25", "--set", "run.output_interval=0.01"]
+ARGS = ["dam_break_ko", "--no-progress", "--set", "run.t_end=0.1", "--set", "run.output_interval=0.01"]
 
 
 def _cli(*args, **kw):
@@ -27,9 +27,11 @@ def _cli(*args, **kw):
 
 def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
     full, killed = tmp_path / "full.h5", tmp_path / "killed.h5"
+    # one after the other: the second run and the resume find the compiled program in the session's cache
     ref = _cli(*ARGS, "--out", str(full))
+    assert ref.wait(timeout=600) == 0, ref.stderr.read()
     victim = _cli(*ARGS, "--out", str(killed))
-    # kill the second run once it has written a few snapshots
+    # kill the second run once it has written a few snapshots (of 11; 328 steps in all)
     deadline = time.time() + 240
     while time.time() < deadline:
         time.sleep(0.5)
@@ -40,7 +42,6 @@ def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
             continue
     os.kill(victim.pid, signal.SIGKILL)
     victim.wait()
-    assert ref.wait(timeout=600) == 0, ref.stderr.read()
 
     partial = io.read(killed)  # readable after SIGKILL
     assert partial["attrs"]["status"] == "running"  # i.e. partial

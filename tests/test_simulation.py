@@ -23,6 +23,7 @@ def _sim(scene="hydrostatic", *over):
     return Simulation(load_config(scene, ["run.progress=false", *over]))
 
 
+@pytest.mark.slow  # the default tier's coarse tank (tests/test_validation_smoke.py) holds level, drift and volume
 def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
     sim = _sim("hydrostatic", "run.t_end=0.25")
     res = sim.run()
@@ -42,6 +43,7 @@ def test_hydrostatic_tank_stays_at_rest_and_conserves_volume():
     assert np.all(r.converged)
 
 
+@pytest.mark.slow
 def test_warm_start_starts_close_and_saves_iterations():
     """In a tank at rest the previous pressure leaves < 5 % of the right-hand side as initial residual, once the
     start-up transient is over (until about step 115 the initial residual grows to 0.6 as the column settles).
@@ -57,6 +59,7 @@ def test_warm_start_starts_close_and_saves_iterations():
     assert np.max(np.abs(p_w - p_c)) < 1e-4 * np.max(np.abs(p_c))
 
 
+@pytest.mark.slow  # the growth and redo are the default tier's: the overflow mid-run, below
 def test_neighbour_overflow_grows_capacity_and_matches_roomy_run():
     """A run started with too small capacities grows them and redoes the chunk: the same as a roomy run to
     1e-12 (not bitwise: a wider neighbour list sums in another order)."""

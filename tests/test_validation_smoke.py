@@ -47,11 +47,13 @@ SMOKE: dict[str, dict] = {
         "figures": {"sensor1.peak_t_star": (2.835, 0.15), "sensor2.peak_t_star": (2.835, 0.2),
                     "sensor1.peak_p_star": (4.12, 3.0), "value": (0.284, 0.2)},
     },
-    # e0/l0 = 5 and 10: the period error halves with l0 (3.0 % -> 1.6 %)
+    # e0/l0 = 5 and 10: the period error halves with l0 (3.0 % -> 1.6 %); the pressure amplitude against
+    # rho_l h omega v0 (0.92 -> 0.94; within 10 % at e0/l0 = 20, the slow tier's tests/test_multiphase.py)
     "piston": {
         "resolutions": (0.01, 0.005),
         "figures": {"resolutions.0.rel_error": (0.0297, 0.005), "resolutions.1.rel_error": (0.0162, 0.005),
-                    "resolutions.1.period_s": (0.03711, 0.0003), "resolutions.1.gas_area_change": (0.00056, 0.0005)},
+                    "resolutions.1.period_s": (0.03711, 0.0003), "resolutions.1.gas_area_change": (0.00056, 0.0005),
+                    "resolutions.1.amplitude_ratio": (0.943, 0.02), "resolutions.1.converged": (True, None)},
         "checks": {"the period error falls with l0":
                    lambda r: r["resolutions"][1]["rel_error"] < r["resolutions"][0]["rel_error"]},
     },
@@ -84,20 +86,20 @@ SMOKE: dict[str, dict] = {
                     "runs.0.cp_max_2l0_sensors": (18.45, 1.5), "runs.1.cp_max_2l0_sensors": (7.24, 0.7),
                     "force_between_von_karman_and_wagner": (True, None)},
     },
-    # l0 = 1 cm: in void at 3 m/s an acoustic peak (1.59 rho_l c_l V); with air at 2 / 3 / 4 m/s the cushion
-    # (gas under the plate) below its no-escape bound; the plate's momentum balance closes to round-off
+    # l0 = 1 cm, 3 m/s (the validation adds air at 2 and 4 m/s): in void an acoustic peak (1.59 rho_l c_l V);
+    # with air the cushion (gas under the plate) below its no-escape bound; the plate's momentum balance closes
+    # to round-off
     "plate_cushion": {
         "overrides": ["l0=0.01"],
+        "options": {"speeds": (3.0,)},
         "figures": {"value": (2.7e-14, 1e-10), "runs.0.peak_pa": (4.77e5, 0.7e5),
-                    "runs.1.cushion_peak_pa": (2.96e4, 1.0e4), "runs.2.cushion_peak_pa": (3.81e4, 1.5e4),
-                    "runs.3.cushion_peak_pa": (6.45e4, 2.5e4), "runs.2.peak_pa": (5.32e4, 4e4),
-                    "peak_exponent": (1.47, 1.0), "runs.0.stopped": (None, None), "runs.1.stopped": (None, None),
-                    "runs.2.stopped": (None, None), "runs.3.stopped": (None, None)},
+                    "runs.1.cushion_peak_pa": (3.81e4, 1.5e4), "runs.1.peak_pa": (5.32e4, 4e4),
+                    "runs.0.stopped": (None, None), "runs.1.stopped": (None, None)},
         "checks": {
-            "every cushion peak below its no-escape bound":
-                lambda r: all(x["cushion_peak_pa"] <= x["cushion_bound_pa"] for x in r["runs"] if x["air"]),
-            "the air cushions: peak with air at 3 m/s below the void peak":
-                lambda r: r["runs"][2]["peak_pa"] < r["runs"][0]["peak_pa"],
+            "the cushion peak below its no-escape bound":
+                lambda r: r["runs"][1]["cushion_peak_pa"] <= r["runs"][1]["cushion_bound_pa"],
+            "the air cushions: peak with air below the void peak":
+                lambda r: r["runs"][1]["peak_pa"] < r["runs"][0]["peak_pa"],
         },
     },
 }
@@ -114,7 +116,8 @@ def figure(res: dict, path: str):
 def smoke_run(name: str) -> dict:
     spec = SMOKE[name]
     try:
-        return validate.run_case(name, list(spec.get("overrides", [])), resolutions=spec.get("resolutions"))
+        return validate.run_case(name, list(spec.get("overrides", [])), resolutions=spec.get("resolutions"),
+                                 **spec.get("options", {}))
     except data.DataMissing as e:
         pytest.skip(f"reference data missing: {e}")
 

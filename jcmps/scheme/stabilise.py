@@ -84,9 +84,7 @@ def optimised_shift(pairs: ops.Pairs, re: float, n0: float, l0: float, include, 
     mxy = ops.DIM / n0 * jnp.sum(w * ex * ey, axis=1)
     myy = ops.DIM / n0 * jnp.sum(w * ey * ey, axis=1)
     lam = 0.5 * (mxx + myy) - jnp.sqrt(0.25 * (mxx - myy) ** 2 + mxy**2 + 1e-30)
-    ax, ay = jnp.sum(w * ex, axis=1), jnp.sum(w * ey, axis=1)
-    size = jnp.sqrt(ax * ax + ay * ay)
-    nx, ny = -ax / jnp.where(size > 0, size, 1.0), -ay / jnp.where(size > 0, size, 1.0)
+    nx, ny, _ = ops.outward_normal(pairs, re, include)
     normal = dx * nx + dy * ny
     tangential = lam < 0.85
     dx = jnp.where(tangential, dx - normal * nx, dx)

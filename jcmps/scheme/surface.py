@@ -38,12 +38,7 @@ def surface_pressure(p_old, pairs: ops.Pairs, re: float, n0: float, l0: float, r
     inside the surface, extrapolated along the outward normal n̂_i = −A_i/|A_i|, A_i = Σ_j w_ij r_ij/r, with the
     corrected gradient ⟨∇p^k⟩_i = (1/n0) Σ_j (p_j − p_i) w_ij C_i r_ij/r² of the previous pressure (``corr`` = C,
     (N, 2, 2), or None for d I)."""
-    w = ops.pair_weights(pairs, re, None)
-    ax = jnp.sum(w * pairs.dx * pairs.inv_r, axis=1)
-    ay = jnp.sum(w * pairs.dy * pairs.inv_r, axis=1)
-    size = jnp.sqrt(ax * ax + ay * ay)
-    nx = -ax / jnp.where(size > 0, size, 1.0)
-    ny = -ay / jnp.where(size > 0, size, 1.0)
+    nx, ny, size = ops.outward_normal(pairs, re)
     grad = ops.gradient(p_old, pairs, re, n0, "difference", None, corr)
     p_d = -0.5 * l0 * (nx * grad[0] + ny * grad[1])
     return jnp.where(ops.rows(pairs, rows_mask) & (size > 0), jnp.maximum(p_d, 0.0), 0.0)
