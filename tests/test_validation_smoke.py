@@ -69,13 +69,13 @@ SMOKE: dict[str, dict] = {
                     "gas_level_drift": (3.9e-5, 1e-3), "area_change.liquid": (0.0036, 0.004),
                     "area_change.gas": (0.0015, 0.003), "max_speed": (0.084, 0.05)},
     },
-    # l0 = 8 mm: the no-gas acoustic peak is a smooth pulse (deterministic); the pocket sits on its EOS; the
+    # l0 = 1 cm (799 particles): the no-gas acoustic peak is a smooth pulse; the pocket sits on its EOS; the
     # cushioning ratio is one draw (0.5-1.0 at 4 mm, tests/test_validation.py)
     "liquid_impact": {
-        "overrides": ["l0=0.008"],
+        "overrides": ["l0=0.01"],
         "figures": {"stopped_no_gas": (None, None), "stopped_gas": (None, None),
-                    "peak_ratio_no_gas": (1.076, 0.05), "pocket_eos_rel_error": (0.012, 0.05),
-                    "cushion_ratio": (0.79, 0.4)},
+                    "peak_ratio_no_gas": (1.035, 0.05), "pocket_eos_rel_error": (0.018, 0.05),
+                    "cushion_ratio": (0.56, 0.4)},
     },
     # l0 = 1 cm, 20 and 30 deg: the force rate between von Karman (0) and Wagner (1), and C_p of the 2 l0 sensors
     # against Zhao & Faltinsen (17.8, 6.93); the 10 mm taps hold one or two wall particles at this l0 (one reads 0
