@@ -1,7 +1,7 @@
 """A coarse run of every validation case (``jcmps.validate.CASES``), in the default test tier.
 
 Each case runs through ``run_case``, as ``jcmps validate CASE --json`` does, at a coarse spacing and, where the
-case allows, a shorter time, and the physical figures it produces (peak ratios, errors, periods, force rates, ...)
+case allows, a shorter time or fewer runs (``options``), and the physical figures it produces (peak ratios, errors, periods, force rates, ...)
 are checked against the values this tier recorded, each with a stated tolerance. A coarse run does not meet the
 validation's own criterion, so ``passed`` is not asserted; the figures are what a change to the scheme moves.
 The full cases at their validation settings run with ``jcmps validate all`` (results in docs/validation/) and the
