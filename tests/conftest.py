@@ -18,6 +18,8 @@ import tempfile
 import jax
 import pytest
 
+CACHE_MIN_COMPILE_S = 0.5  # programs that compile faster are not worth a disk entry
+
 
 def pytest_configure(config):
     """One on-disk compilation cache for the test session (an empty temporary folder, so CI starts cold).
@@ -28,10 +30,10 @@ def pytest_configure(config):
     """
     cache = tempfile.mkdtemp(prefix="jcmps-test-xla-")
     jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     # the command-line runs the tests start as subprocesses share it
     os.environ["JAX_COMPILATION_CACHE_DIR"] = cache
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = str(CACHE_MIN_COMPILE_S)
 
 
 def pytest_addoption(parser):

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # 5 members of a 287-particle piston (padded to 6 on 2 devices): two sound speeds and speeds, a member known to
 # blow up (3 m/s onto the 5 cm gas layer piles gas particles up at step 22), a shorter run (12 of 24 steps) and one
 # with half the time step (48 steps): different step counts in one program
-SWEEP = """
+PISTON_RUN = """
 scene = "piston"
 [params]
 l0 = 0.01
@@ -27,7 +27,8 @@ l0 = 0.01
 t_end = 0.0045
 chunk_steps = 12
 progress = false
-[sweep]
+"""
+SWEEP = PISTON_RUN + """[sweep]
 list = [
   { initial_speed = 0.05, cs_gas = 340.0 },
   { initial_speed = 0.02, cs_gas = 200.0 },
@@ -137,7 +138,7 @@ def test_unstable_member_fails_alone_with_its_cause(tmp_path):
     good state; the other completes (the five-member sweep on two devices, against each member run alone, is the
     slow tier's, below)."""
     path = tmp_path / "sweep.toml"
-    path.write_text(SWEEP.split("list = [")[0] + "list = [{ initial_speed = 0.05, cs_gas = 340.0 }, { initial_speed = 3.0 }]\n")
+    path.write_text(PISTON_RUN + "[sweep]\nlist = [{ initial_speed = 0.05, cs_gas = 340.0 }, { initial_speed = 3.0 }]\n")
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "batch")]) == 0
     index = json.loads((tmp_path / "batch" / "sweep.json").read_text())
     members = index["members_table"]
@@ -163,11 +164,20 @@ def test_unstable_member_of_the_sharded_sweep_fails_alone_with_its_cause(sharded
     assert [m["status"] for m in members] == ["complete", "complete", "failed", "complete", "complete"]
     bad = members[2]
     assert bad["ref_status"] == "failed"
+    # the same step and cause as the member run alone; the particle named may be its mirror image (the piston is
+    # symmetric, and the two hold the same n to 1e-14)
     strip = lambda s: re.sub(r"particle \d+", "particle #", s)  # noqa: E731
     assert bad["message"].startswith("step 22: ") and strip(bad["message"]) == strip(bad["ref_message"])
     assert "number density" in bad["message"] and bad["steps"] == 21
     index = json.loads((d / "batch" / "sweep.json").read_text())
     assert index["failed"] == 1 and index["complete"] == 4
+    import h5py
+
+    with h5py.File(d / "batch" / bad["file"], "r") as f:
+        assert f.attrs["status"] == "failed" and f.attrs["message"] == bad["message"]
+        assert f.attrs["sweep.initial_speed"] == 3.0
+        assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
+        assert f["solver/time"].shape[0] == 21
 
 
 @pytest.mark.slow

@@ -1,8 +1,8 @@
 """A coarse run of every validation case (``jcmps.validate.CASES``), in the default test tier.
 
 Each case runs through ``run_case``, as ``jcmps validate CASE --json`` does, at a coarse spacing and, where the
-case allows, a shorter time or fewer runs (``options``), and the physical figures it produces (peak ratios, errors, periods, force rates, ...)
-are checked against the values this tier recorded, each with a stated tolerance. A coarse run does not meet the
+case allows, a shorter time or fewer runs (``options``), and the physical figures it produces (peak ratios, errors,
+periods, force rates, ...) are checked against the values this tier recorded, each with a stated tolerance. A coarse run does not meet the
 validation's own criterion, so ``passed`` is not asserted; the figures are what a change to the scheme moves.
 The full cases at their validation settings run with ``jcmps validate all`` (results in docs/validation/) and the
 ``slow`` tests in tests/test_validation.py.
@@ -96,8 +96,8 @@ SMOKE: dict[str, dict] = {
                     "runs.1.cushion_peak_pa": (3.81e4, 1.5e4), "runs.1.peak_pa": (5.32e4, 4e4),
                     "runs.0.stopped": (None, None), "runs.1.stopped": (None, None)},
         "checks": {
-            "the cushion peak below its no-escape bound":
-                lambda r: r["runs"][1]["cushion_peak_pa"] <= r["runs"][1]["cushion_bound_pa"],
+            "every cushion peak below its no-escape bound":
+                lambda r: all(x["cushion_peak_pa"] <= x["cushion_bound_pa"] for x in r["runs"] if x["air"]),
             "the air cushions: peak with air below the void peak":
                 lambda r: r["runs"][1]["peak_pa"] < r["runs"][0]["peak_pa"],
         },
