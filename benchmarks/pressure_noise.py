@@ -9,11 +9,15 @@ and its t*, noise [Pa], the raw sensor-2 in-band fraction, steps, wall_s.
 * ``peer``: MPS-Basic's own dam break (column 0.25 × 0.5 m, tank 1.0 m, its Δt: 4e-4 s at l0 = 0.01, ∝ l0),
   one sensor 0.02 m above the floor on the far wall, as in ``../shared/peers`` (``--wall-height 1.4`` for the
   tall-wall run).
+* ``hydrostatic``: the tank at rest (H = 0.3 m), its floor read by a wall sensor with a 2 cm face, 1 s; mean over
+  t > 0.5 s relative to ρgH and the RMS of p minus that mean, also relative to ρgH (criterion: within 1 %, below
+  0.5 %).
 
 Noise: the standard deviation of p minus its centred 50 ms moving average over t ∈ [0.6, 1.0] s (sensor 2 of the
 Lobovsky case, the one sensor of the peer case).
 
     python3 benchmarks/pressure_noise.py lobovsky --l0 0.01 --draws 3
+    python3 benchmarks/pressure_noise.py hydrostatic --l0 0.01
     python3 benchmarks/pressure_noise.py peer --l0 0.01 0.005 [--set scheme.collision=true ...]
 """
 
@@ -35,6 +39,7 @@ NOISE_WINDOW = (0.6, 1.0)  # s
 NOISE_AVERAGE = 0.05  # s, centred moving average removed before the standard deviation
 PEER_DT_AT_1CM = 4e-4  # s, MPS-Basic's time step at l0 = 0.01 (∝ l0)
 FACE = 0.005  # m, the sensors' face diameter: it fits sensor 1, centred 3 mm above the floor
+HYDROSTATIC_FACE = 0.02  # m, the tank floor's sensor
 
 
 def noise(t, p) -> float:
@@ -97,9 +102,24 @@ def peer(l0: float, cs: float, wall_height: float, extra: list[str]) -> list[dic
              "wall_s": round(wall, 1), "stopped": stop, "n_particles": sim.n_particles}]
 
 
+def hydrostatic(l0: float, cs: float, extra: list[str]) -> list[dict]:
+    sets = [f"l0={l0}", f"cs={cs}", f"sensor_face={HYDROSTATIC_FACE}", "run.t_end=1.0", "run.progress=false"] + extra
+    sim, res, stop, wall = run("hydrostatic", sets)
+    prm = sim.config.params
+    scale = prm.rho * prm.gravity * prm.depth
+    t = np.asarray(res.records.time)
+    p = np.asarray(res.probe("bottom")[1])
+    late = t > 0.5
+    mean = float(np.mean(p[late])) if late.any() else float("nan")
+    rms = float(np.sqrt(np.mean((p[late] - mean) ** 2))) if late.any() else float("nan")
+    return [{"case": "hydrostatic", "l0": l0, "cs": cs, "probe": "bottom", "face_m": prm.sensor_face,
+             "mean_error": mean / scale - 1.0, "rms": rms / scale, "steps": len(t), "wall_s": round(wall, 1),
+             "stopped": stop, "n_particles": sim.n_particles}]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("case", choices=("lobovsky", "peer"))
+    ap.add_argument("case", choices=("lobovsky", "peer", "hydrostatic"))
     ap.add_argument("--l0", type=float, nargs="+", default=[0.01])
     ap.add_argument("--draws", type=int, default=1, help="runs at cs = 1500, 1500.001, 1499.999, ...")
     ap.add_argument("--wall-height", type=float, default=0.6, help="peer case: tank wall height [m]")
@@ -108,7 +128,8 @@ def main(argv=None) -> None:
     draws = [1500.0, 1500.001, 1499.999, 1500.002, 1499.998][: args.draws]
     for l0 in args.l0:
         for cs in draws:
-            rows = lobovsky(l0, cs, args.set) if args.case == "lobovsky" else peer(l0, cs, args.wall_height, args.set)
+            rows = peer(l0, cs, args.wall_height, args.set) if args.case == "peer" else \
+                (lobovsky if args.case == "lobovsky" else hydrostatic)(l0, cs, args.set)
             for row in rows:
                 row["set"] = args.set
                 print(json.dumps(row), flush=True)
