@@ -158,12 +158,6 @@ class Scheme:
             wall's particle layer, into a body or behind a tank wall) is deactivated and counted with the particles
             that left the domain (default off). Measured: in the plate drop at 4 m/s a gas particle trapped between
             the plate's dummy layers bounced at ±270 m/s, step after step, until the pile-up guard stopped the run.
-        velocity_filter: α of a filter of the particle-scale velocity after the projection
-            (``jcmps.scheme.stabilise.velocity_filter``: zero for linear fields, momentum conserving); 0 is off.
-            An experiment of the wall-pressure work (docs/findings.md).
-        source_feedback: θ, the share of the divergence of u^k (the part the previous projection left) that the HS
-            source corrects again: S = (s/n0)[(Dn/Dt)* − (1 − θ)(Dn/Dt)^k] + ECS; 1 is the published source.
-            An experiment of the wall-pressure work (docs/findings.md).
     """
 
     source: Literal["hs", "standard"] = "hs"
@@ -205,8 +199,6 @@ class Scheme:
     wall_kappa: bool = False
     gas_speed_limit: float = 0.0
     drop_gas_in_walls: bool = False
-    velocity_filter: float = 0.0
-    source_feedback: float = 1.0
 
     def validate(self) -> None:
         _check_choice("scheme.source", self.source, ("hs", "standard"))
@@ -232,8 +224,6 @@ class Scheme:
         _check_range("scheme.gc_det_min", self.gc_det_min, 0.0, 1.0)
         _check_range("scheme.collision_distance", self.collision_distance, 0.0, 1.0)
         _check_range("scheme.restitution", self.restitution, 0.0, 1.0)
-        _check_range("scheme.velocity_filter", self.velocity_filter, 0.0, 1.0)
-        _check_range("scheme.source_feedback", self.source_feedback, 0.0, 1.0)
 
     @classmethod
     def standard_mps(cls, **overrides: Any) -> Scheme:

@@ -33,7 +33,6 @@ class HSSource(eqx.Module):
     phase_rows: bool = eqx.field(static=True)  # liquid rows count their own phase (multiphase)
     gas_band: str | None = eqx.field(static=True)  # whose pressures set the gas EOS band; None: no gas ECS
     gas_relaxation: float = eqx.field(static=True)  # γ_g (0: off)
-    feedback: float = eqx.field(static=True, default=1.0)  # θ, ``scheme.source_feedback``
 
     @classmethod
     def of(cls, scheme):
@@ -41,12 +40,12 @@ class HSSource(eqx.Module):
         band = scheme.gas_ecs_band if mph and scheme.gas_ecs and (scheme.ecs or scheme.gas_density_relaxation) \
             else None
         return cls(scheme.ecs, mph and scheme.interface_source == "phase", band,
-                   scheme.gas_density_relaxation if mph else 0.0, scheme.source_feedback)
+                   scheme.gas_density_relaxation if mph else 0.0)
 
     @property
     def needs_rate_now(self) -> bool:
         """Whether the step's pair sums must include (Dn/Dt)[u^k] for ECS (the phase rows compute their own)."""
-        return (self.ecs or self.feedback != 1.0) and not self.phase_rows
+        return self.ecs and not self.phase_rows
 
     def __call__(self, ctx, state, phys, model):
         m, geo, pairs, dt = ctx.masks, ctx.geo, ctx.pairs, ctx.dt
@@ -59,7 +58,7 @@ class HSSource(eqx.Module):
         else:
             dndt_star = ops.map_rows(lambda pb: ops.dndt_hs(pb, ctx.vel_star, model.re_ppe, None), ctx.pos_star,
                                      ctx.nl.idx)
-            dndt_now = geo["dndt_now"] if self.needs_rate_now else None
+            dndt_now = geo["dndt_now"] if self.ecs else None
             n_src = n_ppe
         n_ref = None
         if self.gas_band is not None:
@@ -68,8 +67,6 @@ class HSSource(eqx.Module):
                                          phys.ecs_bounds, model.hs_scale)
             n_ref = jnp.where(m.gas, band, model.n0_ppe)
         source = ppe.source_hs(dndt_star, n_src, dndt_now, model.n0_ppe, dt, self.ecs, n_ref, model.hs_scale)
-        if self.feedback != 1.0 and dndt_now is not None:  # re-correct only the share θ of the divergence u^k kept (Dn/Dt at u^k)
-            source = source - (1.0 - self.feedback) * model.hs_scale * dndt_now / model.n0_ppe
         if self.gas_relaxation > 0:  # gas rows pulled towards their EOS band
             source = source + mp.gas_relaxation(n_src, n_ref, m.gas, model.n0_ppe, dt, self.gas_relaxation,
                                                 model.hs_scale)

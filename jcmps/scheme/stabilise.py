@@ -66,36 +66,6 @@ def dynamic_stabilisation(pos, vel, dt, pairs: ops.Pairs, fluid, solid, mass, di
     return -jnp.stack([jnp.sum(push * ex, axis=1), jnp.sum(push * ey, axis=1)], axis=1)
 
 
-def velocity_gradient(vel, pairs: ops.Pairs, re: float, n0: float, include, det_min: float):
-    """Least-squares velocity gradient G_i = B_i C_i, B_i = (1/n0) Σ_j w_ij (u_j − u_i) ⊗ r_ij / r², C_i the GC
-    matrix, both over the neighbours in ``include``: exact for a linear field. Returns (G (rows, 2, 2) with
-    G[a, b] = ∂u_a/∂x_b, ok (rows,): the moment matrix is well conditioned)."""
-    corr, ok = ops.gc_matrix(pairs, re, n0, include, det_min)
-    w = ops.pair_weights(pairs, re, include) / n0
-    du = vel[0][pairs.j] - ops.rows(pairs, vel[0])[:, None]
-    dv = vel[1][pairs.j] - ops.rows(pairs, vel[1])[:, None]
-    f = w * pairs.inv_r**2
-    b = jnp.stack([jnp.stack([jnp.sum(f * du * pairs.dx, 1), jnp.sum(f * du * pairs.dy, 1)], -1),
-                   jnp.stack([jnp.sum(f * dv * pairs.dx, 1), jnp.sum(f * dv * pairs.dy, 1)], -1)], -2)
-    return jnp.einsum("nab,nbc->nac", b, corr), ok
-
-
-def velocity_filter(vel, grad, ok, pairs: ops.Pairs, re: float, n0: float, fluid, alpha: float):
-    """Δu_i = α (1/n0) Σ_j w_ij [u_j − u_i − ½ (G_i + G_j) r_ij] over fluid pairs whose both moment matrices are
-    well conditioned (``ok``): zero for any linear velocity field (translation, rotation, shear, strain), a
-    relaxation of the particle-scale part at rate α per step otherwise; pairwise antisymmetric, so momentum is
-    conserved. Returns (rows, 2)."""
-    both = ops.rows(pairs, fluid & ok)[:, None] & (fluid & ok)[pairs.j]
-    w = jnp.where(both, ops.pair_weights(pairs, re, None), 0.0) / n0
-    gi = ops.rows(pairs, grad)
-    gm = 0.5 * (gi[:, None] + grad[pairs.j])  # (rows, K, 2, 2)
-    out = []
-    for a in range(2):
-        d = vel[a][pairs.j] - ops.rows(pairs, vel[a])[:, None] - (gm[..., a, 0] * pairs.dx + gm[..., a, 1] * pairs.dy)
-        out.append(alpha * jnp.sum(w * d, axis=1))
-    return jnp.stack(out, axis=1)
-
-
 def optimised_shift(pairs: ops.Pairs, re: float, n0: float, l0: float, include, alpha: float, max_shift: float):
     """Optimised particle shifting (after Khayyer, Gotoh & Shimizu 2017), in MPS form, for the rows of ``pairs``:
 
@@ -141,7 +111,6 @@ class Stabilisation(eqx.Module):
     shifting_max: float = eqx.field(static=True)
     liquid_shifting: float = eqx.field(static=True)  # α of the optimised shift of the liquid; 0: off
     drop_gas_in_walls: bool = eqx.field(static=True)
-    velocity_filter: float = eqx.field(static=True, default=0.0)  # α per step; 0: off
 
     @classmethod
     def of(cls, scheme):
@@ -149,8 +118,7 @@ class Stabilisation(eqx.Module):
         return cls(scheme.dynamic_stabilisation, scheme.ds_distance, scheme.collision, scheme.collision_distance,
                    scheme.restitution,
                    scheme.gas_speed_limit if mph else 0.0, scheme.shifting, scheme.shifting_phases,
-                   scheme.shifting_max, scheme.liquid_shifting, mph and scheme.drop_gas_in_walls,
-                   scheme.velocity_filter)
+                   scheme.shifting_max, scheme.liquid_shifting, mph and scheme.drop_gas_in_walls)
 
     def velocities(self, vel_new, ctx, state, phys, phase, rho0, model):
         """The Mach cap on gas particles, then the dynamic stabilisation or the collision impulses."""
@@ -173,12 +141,6 @@ class Stabilisation(eqx.Module):
             collided = ops.map_rows(lambda pb: collide(vel_new, pb, m.fluid, m.solid, rho0, dist,
                                                        self.restitution).T, ctx.pos_star, ctx.nl.idx)
             vel_new = jnp.where(m.fluid, collided.T, vel_new)
-        if self.velocity_filter > 0:
-            grad, ok = ops.map_rows(lambda pb: velocity_gradient(vel_new, pb, model.re_n, model.n0_n, m.fluid,
-                                                                  0.3), ctx.pos_star, ctx.nl.idx)
-            du = ops.map_rows(lambda pb: velocity_filter(vel_new, grad, ok, pb, model.re_n, model.n0_n, m.fluid,
-                                                         self.velocity_filter), ctx.pos_star, ctx.nl.idx)
-            vel_new = vel_new + jnp.where(m.fluid, du.T, 0.0)
         return vel_new
 
     def shift(self, pos_new, ctx, surface, model):
