@@ -1,7 +1,7 @@
 """Test options: ``--run-slow`` also runs the tests marked ``slow``.
 
-Two tiers. The default, ``python3 -m pytest -q -n 2 --dist loadgroup`` (the README's command and CI's, on two
-pytest-xdist workers; about 15 minutes on 2 cores, docs/benchmarks.md): the unit tests and a coarse run of every validation case with its figures checked
+Two tiers. The default, ``python3 -m pytest -q`` (the README's command and CI's; 15–20 minutes on 2 cores,
+docs/benchmarks.md): the unit tests and a coarse run of every validation case with its figures checked
 (tests/test_validation_smoke.py).
 The slow tier, ``--run-slow``: the validation cases at their own settings (tests/test_validation.py), the notebooks,
 the command-line reports, the picture script, multi-process and long fitting runs; ``jcmps validate all --json
@@ -22,8 +22,7 @@ CACHE_MIN_COMPILE_S = 0.5  # programs that compile faster are not worth a disk e
 
 
 def pytest_configure(config):
-    """One on-disk compilation cache for the test session (an empty temporary folder, so CI starts cold); each
-    pytest-xdist worker makes its own (JAX writes cache entries without a lock when the cache has no size limit).
+    """One on-disk compilation cache for the test session (an empty temporary folder, so CI starts cold).
 
     Tests in different modules, and the command-line runs some of them start as subprocesses, build the same step
     programs (same scene, shapes and scheme); with the in-memory caches cleared per module, the disk cache keeps

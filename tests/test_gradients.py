@@ -15,9 +15,6 @@ from jcmps.differentiable import GradientError, Rollout, fd_check
 from jcmps.probes import Probe
 from jcmps.simulation import Simulation, load_config
 
-# one xdist worker runs the whole module: its tests share an expensive module fixture
-pytestmark = pytest.mark.xdist_group("gradients")
-
 
 @pytest.fixture(scope="module")
 def piston():

@@ -10,9 +10,6 @@ import jcmps
 from jcmps import cli, plotting
 from jcmps.particles import FLUID
 
-# one xdist worker runs the whole module: its tests share an expensive module fixture
-pytestmark = pytest.mark.xdist_group("plotting")
-
 
 @pytest.fixture(scope="module")
 def run_file(tmp_path_factory):
