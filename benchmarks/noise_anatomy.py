@@ -1,0 +1,127 @@
+"""Where the Lobovsky wall-pressure noise lives (docs/findings.md, "Wall-pressure noise"), at l0 = 1 cm, 5 mm faces,
+extrapolated surface pressure; extra ``key=value`` overrides after the sub-command. Prints JSON lines.
+
+* ``sensors``: seven wall sensors in one run (the four far-wall ones, floor at x = 0.9, 1.2, 1.45 m): each one's
+  noise (std of p minus its 50 ms centred mean over t ∈ [0.6, 1.0] s) and the correlation matrix of those parts.
+* ``velocity``: the particle-scale velocity δu_i = u_i − the Shepard mean of its fluid neighbours (re_n), RMS over
+  the fluid and within 8 cm of sensor 2, at t = 0.3, 0.7 and 0.9 s.
+* ``split``: from t = 0.7 s, 120 steps one at a time; the step-to-step change of the mean pressure of the PPE rows
+  within 3 cm of sensor 2, and the part of it that the new right-hand side alone makes (the previous step's matrix
+  solved with it); the rest is the matrix's (the particles' new arrangement).
+
+    python3 benchmarks/noise_anatomy.py sensors|velocity|split [key=value ...]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jcmps import load_config, neighbors, operators as ops, ppe
+from jcmps.probes import Probe
+from jcmps.particles import FLUID, INACTIVE
+from jcmps.scenes import tanks
+from jcmps.signals import moving_average
+from jcmps.simulation import Simulation, SimulationError
+from jcmps.step import step
+
+BASE = ["l0=0.01", "sensor_face=0.005", "run.progress=false", "scheme.surface_pressure=extrapolated"]
+FLOOR_X = (0.9, 1.2, 1.45)  # m
+
+
+def sensors(extra):
+    far_wall = tanks.far_wall_probes
+
+    def with_floor(width, heights, radius, face=0.0):
+        return far_wall(width, heights, radius, face) + tuple(
+            Probe(f"floor{x}", x, 0.0, 0.5 * face, face=face, normal=(0.0, -1.0)) for x in FLOOR_X)
+
+    tanks.far_wall_probes = with_floor
+    try:
+        sim = Simulation(load_config("dam_break", BASE + ["run.t_end=1.0"] + extra))
+    finally:
+        tanks.far_wall_probes = far_wall
+    try:
+        res = sim.run()
+    except SimulationError as err:
+        res = err.result
+    t = np.asarray(res.records.time)
+    win = (t >= 0.6) & (t <= 1.0)
+    hf, mean = {}, {}
+    for name in res.probe_names:
+        p = np.asarray(res.probe(name)[1])
+        hf[name], mean[name] = (p - moving_average(t, p, 0.05))[win], float(np.mean(p[win]))
+    names = list(hf)
+    print(json.dumps({"case": "sensors", "set": extra,
+                      "noise_pa": {n: round(float(np.std(hf[n]))) for n in names},
+                      "mean_pa": {n: round(mean[n]) for n in names},
+                      "correlation": {a: [round(float(np.corrcoef(hf[a], hf[b])[0, 1]), 2) for b in names]
+                                      for a in names}}))
+
+
+def velocity(extra):
+    sim = Simulation(load_config("dam_break", BASE + extra))
+    sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
+    done = 0.0
+    for t in (0.3, 0.7, 0.9):
+        sim.run(t_end=t - done)  # run() continues from the current state for t_end more
+        done = t
+        s, model = sim.state, sim.model
+        fluid = np.asarray(s.kind) == FLUID
+        nl = neighbors.build(s.pos, s.kind != INACTIVE, model.grid, model.re_max)
+        pairs = ops.pair_geometry(s.pos, nl.idx)
+        w = np.asarray(ops.pair_weights(pairs, model.re_n, jnp.asarray(fluid)))
+        j, u, pos = np.asarray(pairs.j), np.asarray(s.vel), np.asarray(s.pos)
+        ws = w.sum(1)
+        ok = fluid & (ws > 0)
+        mean = np.stack([(w * u[c][j]).sum(1) / np.where(ws > 0, ws, 1) for c in range(2)])
+        du, speed = np.hypot(*(u - mean)), np.hypot(*u)
+        near = ok & (np.hypot(pos[0] - sx, pos[1] - sy) < 0.08)
+        rms = lambda a, m: float(np.sqrt(np.mean(a[m] ** 2)))  # noqa: E731
+        print(json.dumps({"case": "velocity", "t": t, "set": extra, "du_rms": rms(du, ok), "speed_rms": rms(speed, ok),
+                          "du_rms_near": rms(du, near), "speed_rms_near": rms(speed, near), "n_near": int(near.sum())}))
+
+
+def split(extra):
+    sim = Simulation(load_config("dam_break", BASE + extra))
+    sim.run(t_end=0.7)
+    state, phys, model = sim.state, sim.physics, sim.model
+    whole = jax.jit(lambda s: step(s, phys, model, phys.dt))
+    upto = jax.jit(lambda s: step(s, phys, model, phys.dt, upto="ppe_solve"))
+
+    @jax.jit
+    def solve_with(system, j, b, p0):
+        rhs = jnp.where(system.unknown, b / system.sqrt_diag, 0.0)
+        return ppe.solve(system._replace(rhs=rhs), j, p0, model.solver, None, None).p
+
+    sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
+    rows, prev = [], None
+    for _ in range(120):
+        c = upto(state)
+        new, _ = whole(state)
+        system = c["system"]
+        b = system.rhs * system.sqrt_diag
+        pos = np.asarray(c["pos_star"])
+        near = (np.hypot(pos[0] - sx, pos[1] - sy) < 0.03) & np.asarray(system.unknown)
+        if prev is not None:
+            cp, jp = prev
+            m = near & np.asarray(cp["system"].unknown)
+            p_now, p_before = np.asarray(c["p"]), np.asarray(cp["p"])
+            p_cross = np.asarray(solve_with(cp["system"], jp, b, cp["p"]))  # last matrix, this right-hand side
+            rows.append((p_now[m].mean() - p_before[m].mean(), p_cross[m].mean() - p_before[m].mean(),
+                         p_now[m].mean() - p_cross[m].mean()))
+        prev = (c, c["pairs"].j)
+        state = new
+    r = np.sqrt(np.mean(np.array(rows) ** 2, axis=0))
+    print(json.dumps({"case": "split", "set": extra, "steps": len(rows), "dp_rms_pa": float(r[0]),
+                      "from_rhs_pa": float(r[1]), "from_matrix_pa": float(r[2])}))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2 or sys.argv[1] not in ("sensors", "velocity", "split"):
+        sys.exit(__doc__)
+    {"sensors": sensors, "velocity": velocity, "split": split}[sys.argv[1]](sys.argv[2:])
