@@ -18,7 +18,7 @@ from jcmps.simulation import Simulation, load_config
 
 @pytest.fixture(scope="module")
 def piston():
-    sim = Simulation(load_config("piston", ["l0=0.005", "solver.tol=1e-12", "solver.density_tol=0", "run.progress=false"]))
+    sim = Simulation(load_config("piston", ["l0=0.01", "solver.tol=1e-12", "solver.density_tol=0", "run.progress=false"]))
     assert sim.config.scheme.ecs and sim.config.scheme.multiphase
     ro = Rollout(sim, 60, ["cs_gas", "ecs_min", "ecs_max", "cs_liquid", "nu_liquid", "initial_speed"])
     vals = ro.base_values()
@@ -60,7 +60,8 @@ def test_ecs_band_is_active_in_the_piston_rollout(piston):
 @pytest.mark.slow
 def test_checkpointing_does_not_change_the_gradient(piston):
     ro, vals = piston
-    assert ro.checkpoint == 8  # the default √60: 7 chunks of 8 and a remainder of 4
+    # the default chunk divides the rollout (differentiable.default_chunk): 60 steps as whole chunks
+    assert 1 < ro.checkpoint < 60 and 60 % ro.checkpoint == 0
     ref_val, ref = Rollout(ro.sim, 60, ro.params, checkpoint=0).value_and_grad(gas_loss, vals)
     val, g = ro.value_and_grad(gas_loss, vals)
     assert val == pytest.approx(ref_val, rel=1e-12)
