@@ -1,7 +1,8 @@
-"""Wall-pressure quality of the single-phase dam breaks, read at the scenes' fixed-face wall sensors, unsmoothed.
+"""Wall-pressure quality of the single-phase dam breaks and the tank at rest, read at fixed-face wall sensors,
+unsmoothed.
 
-Prints one JSON line per run: case, l0, draw (the sound speed), probe, raw peak p* and its t*, the measured peak
-and its t*, noise [Pa], the raw sensor-2 in-band fraction, steps, wall_s.
+Prints one JSON line per sensor and run; for the dam breaks: case, l0, draw (the sound speed), probe, raw peak p*
+and its t*, the measured peak and its t*, noise [Pa], the raw sensor-2 in-band fraction, steps, wall_s.
 
 * ``lobovsky``: the ``dam_break`` scene (Lobovsky et al. 2014, H = 0.3 m), sensors 1 and 2 (3 and 15 mm above the
   floor), read as wall sensors with 5 mm faces (``sensor_face``); p* = p/(ρgH), t* = t√(g/H); the band is the measured 2.5–97.5 % band of sensor 2, read over
