@@ -26,8 +26,9 @@ from jcmps.probes import Probe
 from jcmps.particles import FLUID, INACTIVE
 from jcmps.scenes import tanks
 from jcmps.signals import moving_average
-from jcmps.simulation import Simulation, SimulationError
+from jcmps.simulation import Simulation
 from jcmps.step import step
+from pressure_noise import NOISE_AVERAGE, NOISE_WINDOW, run  # benchmarks/ is on the path of a script run from it
 
 BASE = ["l0=0.01", "sensor_face=0.005", "run.progress=false", "scheme.surface_pressure=extrapolated"]
 FLOOR_X = (0.9, 1.2, 1.45)  # m
@@ -42,19 +43,15 @@ def sensors(extra):
 
     tanks.far_wall_probes = with_floor
     try:
-        sim = Simulation(load_config("dam_break", BASE + ["run.t_end=1.0"] + extra))
+        _, res, _, _ = run("dam_break", BASE + ["run.t_end=1.0"] + extra)
     finally:
         tanks.far_wall_probes = far_wall
-    try:
-        res = sim.run()
-    except SimulationError as err:
-        res = err.result
     t = np.asarray(res.records.time)
-    win = (t >= 0.6) & (t <= 1.0)
+    win = (t >= NOISE_WINDOW[0]) & (t <= NOISE_WINDOW[1])
     hf, mean = {}, {}
     for name in res.probe_names:
         p = np.asarray(res.probe(name)[1])
-        hf[name], mean[name] = (p - moving_average(t, p, 0.05))[win], float(np.mean(p[win]))
+        hf[name], mean[name] = (p - moving_average(t, p, NOISE_AVERAGE))[win], float(np.mean(p[win]))
     names = list(hf)
     print(json.dumps({"case": "sensors", "set": extra,
                       "noise_pa": {n: round(float(np.std(hf[n]))) for n in names},
@@ -99,7 +96,7 @@ def split(extra):
         return ppe.solve(system._replace(rhs=rhs), j, p0, model.solver, None, None).p
 
     sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
-    rows, prev = [], None
+    rows, prev = [], None  # prev: the last step's context
     for _ in range(120):
         c = upto(state)
         new, _ = whole(state)
@@ -108,13 +105,12 @@ def split(extra):
         pos = np.asarray(c["pos_star"])
         near = (np.hypot(pos[0] - sx, pos[1] - sy) < 0.03) & np.asarray(system.unknown)
         if prev is not None:
-            cp, jp = prev
-            m = near & np.asarray(cp["system"].unknown)
-            p_now, p_before = np.asarray(c["p"]), np.asarray(cp["p"])
-            p_cross = np.asarray(solve_with(cp["system"], jp, b, cp["p"]))  # last matrix, this right-hand side
+            m = near & np.asarray(prev["system"].unknown)
+            p_now, p_before = np.asarray(c["p"]), np.asarray(prev["p"])
+            p_cross = np.asarray(solve_with(prev["system"], prev["pairs"].j, b, prev["p"]))  # last matrix, this rhs
             rows.append((p_now[m].mean() - p_before[m].mean(), p_cross[m].mean() - p_before[m].mean(),
                          p_now[m].mean() - p_cross[m].mean()))
-        prev = (c, c["pairs"].j)
+        prev = c
         state = new
     r = np.sqrt(np.mean(np.array(rows) ** 2, axis=0))
     print(json.dumps({"case": "split", "set": extra, "steps": len(rows), "dp_rms_pa": float(r[0]),
