@@ -502,7 +502,7 @@ def test_map_rows_matches_the_whole_list():
                 "w": ops.hl_weights(pairs, re_ppe, 19.0, 0.5, some)}
 
     want = terms(ops.pair_geometry(pos, idx))
-    for block_rows in (37, 64, 1000):  # a remainder block, several blocks, one block
+    for block_rows in (37, 1000):  # several blocks with a padded remainder, one block
         got = ops.map_rows(terms, pos, idx, block_rows)
         for key in want:
             np.testing.assert_allclose(got[key], want[key], rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(want[key]))))

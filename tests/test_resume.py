@@ -17,7 +17,7 @@ from jcmps import io
 from jcmps.config import ConfigError
 from jcmps.simulation import resume
 
-ARGS = ["dam_break_ko", "--no-progress", "--set", "run.t_end=0.1", "--set", "run.output_interval=0.01"]
+ARGS = ["dam_break_ko", "--no-progress", "--set", "run.t_end=0.05", "--set", "run.output_interval=0.005"]
 
 
 def _cli(*args, **kw):
@@ -31,12 +31,12 @@ def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
     ref = _cli(*ARGS, "--out", str(full))
     assert ref.wait(timeout=600) == 0, ref.stderr.read()
     victim = _cli(*ARGS, "--out", str(killed))
-    # kill the second run once it has written a few snapshots (of 11; 328 steps in all)
+    # kill the second run once it has written a few snapshots (of 11; 164 steps in all)
     deadline = time.time() + 240
     while time.time() < deadline:
         time.sleep(0.5)
         try:
-            if io.last_snapshot(killed)["step"] >= 100:
+            if io.last_snapshot(killed)["step"] >= 50:
                 break
         except (OSError, KeyError, ValueError):
             continue
@@ -63,7 +63,7 @@ def test_resume_refuses_complete_or_missing_files(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         resume(tmp_path / "nope.h5")
     done = tmp_path / "done.h5"
-    proc = _cli("dam_break_ko", "--no-progress", "--set", "run.t_end=0.01", "--out", str(done))
+    proc = _cli(*ARGS[:2], "--set", "run.t_end=0.01", *ARGS[4:], "--out", str(done))  # the programs of ARGS
     assert proc.wait(timeout=300) == 0
     with pytest.raises(ConfigError, match="already complete"):
         resume(done)

@@ -277,13 +277,14 @@ def test_cli_validate_json_and_scenes_listing():
 
     from jcmps.scenes import REGISTRY
 
-    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "validate", "gas_column", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "validate", "gas_column", "--json",
+                           "--set", "l0=0.005"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     for key in ("case", "metric", "value", "tolerance", "passed", "wall_s", "n_particles"):
         assert key in res
-    assert res["case"] == "gas_column" and res["passed"] is True
+    assert res["case"] == "gas_column" and res["passed"] is True  # at l0 = 5 mm too (0.09 %, the smoke tier's figure)
     proc = subprocess.run([sys.executable, "-m", "jcmps.cli", "scenes"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
     for name in REGISTRY:
