@@ -165,7 +165,6 @@ class Scheme:
     laplacian: Literal["hl", "standard"] = "hl"
     hs_normalisation: Literal["lattice", "published"] = "published"
     ecs: bool = True
-    hs_correction: bool = False
     gas_density_relaxation: float = 0.0
     gradient: Literal["standard", "symmetric", "difference", "cmps"] = "standard"
     gc: bool = True

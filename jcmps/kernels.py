@@ -81,9 +81,3 @@ def hs_lattice_scale(re: float, dim: int = 2) -> float:
     r = np.linalg.norm(off, axis=1)
     c = lattice_constants(re, dim)
     return dim * c.n0 / float((re / r).sum())
-
-
-def hs_moment(re: float, dim: int = 2) -> float:
-    """k0 = (1/d) Σ_j re/r_j over the lattice (units of 1/l0): the HS moment Σ_j (re/r³) r_ij ⊗ r_ij is k0 I there."""
-    off = _lattice_offsets(re, dim)
-    return float((re / np.linalg.norm(off, axis=1)).sum()) / dim

@@ -121,31 +121,6 @@ def dndt_hs(pairs: Pairs, vel, re: float, include=None, pair_mask=None):
     return -jnp.sum(jnp.where(m, re * pairs.inv_r**3 * rdotu, 0.0), axis=1)
 
 
-def dndt_hs_corrected(pairs: Pairs, vel, re: float, k0: float, include=None, det_min: float = 0.3):
-    """HS rate with its moment corrected: (Dn/Dt)^c_i = −Σ_j (re/r³) r_ij · (B_i u_ij), B_i = k0 K_i⁻¹,
-    K_i = Σ_j (re/r³) r_ij ⊗ r_ij, k0 = (1/d) Σ re/r over the lattice (so B = I on the lattice).
-
-    For any linear u = G r it is −k0 tr G on any arrangement, the HS value on the lattice; the plain HS gives
-    −tr(G K_i), whose anisotropic part reads a shear as a compression where the particles are disordered. Where
-    det K_i < det_min k0² (near a free surface) B = I, the plain HS rate.
-    """
-    m = within(pairs, re, include)
-    c = jnp.where(m, re * pairs.inv_r**3, 0.0)
-    kxx = jnp.sum(c * pairs.dx * pairs.dx, axis=1)
-    kxy = jnp.sum(c * pairs.dx * pairs.dy, axis=1)
-    kyy = jnp.sum(c * pairs.dy * pairs.dy, axis=1)
-    det = kxx * kyy - kxy * kxy
-    ok = det > det_min * k0**2
-    inv = k0 / jnp.where(ok, det, 1.0)
-    bxx, byy = jnp.where(ok, kyy * inv, 1.0), jnp.where(ok, kxx * inv, 1.0)
-    bxy = jnp.where(ok, -kxy * inv, 0.0)
-    du = jnp.where(m, vel[0][pairs.j] - rows(pairs, vel[0])[:, None], 0.0)
-    dv = jnp.where(m, vel[1][pairs.j] - rows(pairs, vel[1])[:, None], 0.0)
-    bx = bxx[:, None] * pairs.dx + bxy[:, None] * pairs.dy
-    by = bxy[:, None] * pairs.dx + byy[:, None] * pairs.dy
-    return -jnp.sum(c * (bx * du + by * dv), axis=1)
-
-
 def laplacian_standard(phi, pairs: Pairs, re: float, n0: float, lam: float, include=None):
     """⟨∇²φ⟩_i = (2d / (λ n0)) Σ_j φ_ij w_ij  (λ in m²)."""
     w = pair_weights(pairs, re, include)

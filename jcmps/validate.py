@@ -601,9 +601,10 @@ def wedge_run(deadrise: float, l0: float, overrides=None) -> dict[str, Any]:
 
 
 def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float = 0.15,
-                 resolutions=WEDGE_RESOLUTIONS) -> dict[str, Any]:
-    """Wedge entry at constant speed: force between von Kármán and Wagner, C_pmax vs Zhao & Faltinsen."""
-    rows = [wedge_run(beta, l0, overrides) for beta in WEDGE_ANGLES for l0 in resolutions]
+                 resolutions=WEDGE_RESOLUTIONS, angles: tuple[float, ...] = WEDGE_ANGLES) -> dict[str, Any]:
+    """Wedge entry at constant speed: force between von Kármán and Wagner, C_pmax vs Zhao & Faltinsen, at each
+    deadrise of ``angles`` (degrees)."""
+    rows = [wedge_run(beta, l0, overrides) for beta in angles for l0 in resolutions]
     finest = [r for r in rows if r["l0"] == resolutions[-1]]
     worst = max(r["cp_rel_error"] for r in finest)
     between = all(0.0 <= r["position"] <= 1.0 for r in finest)

@@ -145,6 +145,7 @@ def test_liquid_impact_without_gas_reaches_the_acoustic_pressure():
     assert peak == pytest.approx(sim.setup.scales["acoustic"], rel=0.25)
 
 
+@pytest.mark.slow  # the default tier reads the pocket's region through the liquid_impact smoke run's EOS error
 def test_pocket_region_counts_its_gas_particles():
     sim = Simulation(load_config("liquid_impact", ["run.t_end=6e-5", "run.progress=false"]))
     res = sim.run()

@@ -254,29 +254,6 @@ def test_hs_source_is_the_time_derivative_of_number_density(re):
     np.testing.assert_allclose(np.asarray(jvp), hs, rtol=1e-10, atol=1e-10 * scale)
 
 
-def test_corrected_hs_rate_is_exact_for_linear_velocity_on_a_jittered_lattice():
-    """For u = G r the corrected HS rate is −k0 tr G on a disordered arrangement (the plain HS rate reads the shear
-    part of G as a compression there), and on the regular lattice it equals the plain rate."""
-    from jcmps.kernels import hs_moment
-
-    rad, k0 = 3.1 * L0, hs_moment(3.1)
-    g = np.array([[0.3, 5.0], [-2.0, -0.1]])  # mostly shear, a little divergence
-    inner = interior(None, N_SIDE, 3.2)
-    pos = jnp.asarray(lattice(N_SIDE, jitter=0.25, seed=4))
-    vel = jnp.asarray(g @ np.asarray(pos))
-    pairs = pairs_for(pos, rad)
-    got = np.asarray(ops.dndt_hs_corrected(pairs, vel, rad, k0))[inner]
-    np.testing.assert_allclose(got, -k0 * np.trace(g), rtol=1e-10)
-    plain = np.asarray(ops.dndt_hs(pairs, vel, rad))[inner]
-    # the plain rate reads the shear as a compression larger than the true one (about 2x at this jitter)
-    assert np.max(np.abs(plain + k0 * np.trace(g))) > k0 * abs(np.trace(g))
-    reg = jnp.asarray(lattice(N_SIDE))
-    vel_reg = jnp.asarray(smooth_velocity(reg, seed=5))
-    p_reg = pairs_for(reg, rad)
-    np.testing.assert_allclose(np.asarray(ops.dndt_hs_corrected(p_reg, vel_reg, rad, k0))[inner],
-                               np.asarray(ops.dndt_hs(p_reg, vel_reg, rad))[inner], rtol=1e-9, atol=1e-9)
-
-
 # ----------------------------------------------------------------------------------------------- Laplacians
 
 

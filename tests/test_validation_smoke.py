@@ -77,13 +77,13 @@ SMOKE: dict[str, dict] = {
                     "peak_ratio_no_gas": (1.035, 0.05), "pocket_eos_rel_error": (0.018, 0.05),
                     "cushion_ratio": (0.56, 0.4)},
     },
-    # l0 = 1 cm, 20 and 30 deg: the force rate between von Karman (0) and Wagner (1), and C_p of the 2 l0 sensors
-    # against Zhao & Faltinsen (17.8, 6.93); the 10 mm taps hold one or two wall particles at this l0 (one reads 0
-    # at 30 deg), so their C_pmax, the validation's metric, is not held here
+    # l0 = 1 cm, 20 deg (the validation adds 30 deg): the force rate between von Karman (0) and Wagner (1), and C_p
+    # of the 2 l0 sensors against Zhao & Faltinsen (17.8); the 10 mm taps hold one or two wall particles at this
+    # l0, so their C_pmax, the validation's metric, is not held here
     "wedge_wagner": {
         "resolutions": (0.01,),
-        "figures": {"runs.0.position": (0.544, 0.1), "runs.1.position": (0.727, 0.1),
-                    "runs.0.cp_max_2l0_sensors": (18.45, 1.5), "runs.1.cp_max_2l0_sensors": (7.24, 0.7),
+        "options": {"angles": (20.0,)},
+        "figures": {"runs.0.position": (0.544, 0.1), "runs.0.cp_max_2l0_sensors": (18.45, 1.5),
                     "force_between_von_karman_and_wagner": (True, None)},
     },
     # l0 = 1 cm, 3 m/s (the validation adds air at 2 and 4 m/s): in void an acoustic peak (1.59 rho_l c_l V);

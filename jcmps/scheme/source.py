@@ -13,7 +13,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from .. import kernels, multiphase as mp, operators as ops, ppe
+from .. import multiphase as mp, operators as ops, ppe
 
 
 class StandardSource(eqx.Module):
@@ -33,7 +33,6 @@ class HSSource(eqx.Module):
     phase_rows: bool = eqx.field(static=True)  # liquid rows count their own phase (multiphase)
     gas_band: str | None = eqx.field(static=True)  # whose pressures set the gas EOS band; None: no gas ECS
     gas_relaxation: float = eqx.field(static=True)  # γ_g (0: off)
-    corrected: bool = eqx.field(static=True, default=False)  # (Dn/Dt)* with its moment corrected
 
     @classmethod
     def of(cls, scheme):
@@ -41,7 +40,7 @@ class HSSource(eqx.Module):
         band = scheme.gas_ecs_band if mph and scheme.gas_ecs and (scheme.ecs or scheme.gas_density_relaxation) \
             else None
         return cls(scheme.ecs, mph and scheme.interface_source == "phase", band,
-                   scheme.gas_density_relaxation if mph else 0.0, scheme.hs_correction)
+                   scheme.gas_density_relaxation if mph else 0.0)
 
     @property
     def needs_rate_now(self) -> bool:
@@ -57,12 +56,8 @@ class HSSource(eqx.Module):
                                                                model.re_ppe, model.n0_ppe, m.active, m.gas,
                                                                m.fluid & ~m.gas, n_ppe)
         else:
-            if self.corrected:
-                k0 = kernels.hs_moment(model.scheme.re_ppe)  # dimensionless
-                rate = lambda pb: ops.dndt_hs_corrected(pb, ctx.vel_star, model.re_ppe, k0)  # noqa: E731
-            else:
-                rate = lambda pb: ops.dndt_hs(pb, ctx.vel_star, model.re_ppe, None)  # noqa: E731
-            dndt_star = ops.map_rows(rate, ctx.pos_star, ctx.nl.idx)
+            dndt_star = ops.map_rows(lambda pb: ops.dndt_hs(pb, ctx.vel_star, model.re_ppe, None), ctx.pos_star,
+                                     ctx.nl.idx)
             dndt_now = geo["dndt_now"] if self.ecs else None
             n_src = n_ppe
         n_ref = None
