@@ -105,6 +105,10 @@ class Scheme:
         surface_pressure: the Dirichlet value of the free-surface rows: ``"zero"``, or ``"extrapolated"``, the
             pressure half a spacing inside the surface, max(0, −(l0/2) n̂·∇p^k) on liquid rows
             (``jcmps.scheme.surface.surface_pressure``).
+        surface_blend: ramps in n and in the asymmetry instead of the thresholds β, a_max and β_low: a row enters
+            the free surface gradually, as a PPE unknown pulled towards its surface value by a penalty
+            φ/(1 − φ) times its Laplacian diagonal (``jcmps.scheme.surface``); only rows below (β_low − 0.05) n0
+            and the count rule's rows stay Dirichlet rows. Off (the default): the threshold rules.
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
         fds: with ``multiphase``, smooth the density at phase interfaces (FDS, ``jcmps.multiphase``); off, every
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
@@ -183,6 +187,7 @@ class Scheme:
     surface_beta_gas: float = 0.5
     surface_count: float = 0.65
     surface_pressure: Literal["zero", "extrapolated"] = "zero"
+    surface_blend: bool = False
     multiphase: bool = False
     fds: bool = True
     gas_ecs: bool = True

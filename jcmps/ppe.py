@@ -115,7 +115,7 @@ def closed_domain_compatibility(source, kappa, unknown, dirichlet):
 
 
 def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
-             closed_compatibility: bool = False, dirichlet_value=None) -> PPESystem:
+             closed_compatibility: bool = False, dirichlet_value=None, penalty=None) -> PPESystem:
     """Build the scaled system from the Laplacian weights.
 
     Args:
@@ -131,10 +131,15 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
         closed_compatibility: apply ``closed_domain_compatibility`` to the source (static).
         dirichlet_value: (N,) p_D of the free-surface rows, or None for p_D = 0; an unknown row i takes
             Σ_{j Dirichlet} a_ij p_D,j on its right-hand side.
+        penalty: (N,) f_i ≥ 0 of the blended surface rows, or None: f_i Σ_j a_ij on the diagonal and
+            f_i Σ_j a_ij p_D,i on the right-hand side (``jcmps.scheme.surface``, ``scheme.surface_blend``).
     """
     a = lap_w * (2.0 / (rho[:, None] + rho[j]))
     a = jnp.where(member[j], a, 0.0)
     diag = jnp.sum(a, axis=1) + kappa / dt**2
+    if penalty is not None:
+        sigma = penalty * jnp.sum(a, axis=1)
+        diag = diag + sigma
     unknown = member & ~dirichlet & (diag > 0)
     safe_diag = jnp.where(unknown, diag, 1.0)
     sqrt_diag = jnp.sqrt(safe_diag)
@@ -146,6 +151,8 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
     if dirichlet_value is not None:
         known = member & dirichlet
         b = b + jnp.sum(jnp.where(known[j], a * dirichlet_value[j], 0.0), axis=1)
+        if penalty is not None:
+            b = b + sigma * dirichlet_value
     rhs = jnp.where(unknown, b / sqrt_diag, 0.0)
     density_scale = dt**2 * jnp.max(jnp.where(unknown, sqrt_diag, 0.0))
     return PPESystem(coef=coef, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown, density_scale=density_scale)

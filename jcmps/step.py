@@ -110,9 +110,10 @@ def solve_pressure(sch: StepScheme, ctx: Context, surface, rho, kappa, source, s
     """(p^{k+1}, the solve's report, the system) from the PPE (``jcmps.ppe.assemble`` / ``solve``) with the surface
     rows at their Dirichlet values (``FreeSurface.values``: 0 or p_D); p clipped at 0 where the scheme says so."""
     m = ctx.masks
-    p_d = sch.surface.values(surface, ctx, state, model)
+    phi = sch.surface.weights(ctx.pairs, ctx.geo, surface, m, model)
+    p_d = sch.surface.values(surface, ctx, state, model, phi)
     system = ppe.assemble(ctx.geo["lap_w"], ctx.pairs.j, m.member, surface, rho, kappa, source, state.p, ctx.dt,
-                          sch.closed_compatibility, p_d)
+                          sch.closed_compatibility, p_d, None if phi is None else phi / (1.0 - phi))
     # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
     sol = ppe.solve(system, ctx.pairs.j, state.p, model.solver, ctx.nl.cell_xy, model.grid.shape)
     p = sol.p if p_d is None else jnp.where(system.unknown, sol.p, jnp.where(m.member & surface, p_d, 0.0))

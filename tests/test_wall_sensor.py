@@ -102,3 +102,51 @@ def test_the_surface_row_takes_the_pressure_half_a_spacing_inside_the_surface():
     p_d = np.asarray(surface_pressure(jnp.asarray(p), pairs, re, n0, l0, jnp.asarray(top), corr))
     assert np.allclose(p_d[top], 1000 * 9.81 * l0 / 2, rtol=1e-9)
     assert np.all(p_d[~top] == 0.0)
+
+
+def test_a_blended_surface_row_goes_from_an_unknown_to_a_dirichlet_row_continuously():
+    """``scheme.surface_blend``'s penalty f = φ/(1 − φ) on a row of a water layer's PPE: f = 0 is the plain system;
+    φ → 1 is the Dirichlet row at its surface value p_D (to 1e-3 of the layer's pressure at φ = 0.999); in between
+    the row's pressure moves monotonically between the two, and the scaled operator stays symmetric."""
+    from jcmps import kernels, neighbors, ppe
+    from jcmps.config import SolverOptions
+
+    l0, depth = 0.01, 0.1
+    pos = jnp.asarray(geometry.fluid_block(0.0, 0.0, 0.2, depth, l0)[0])
+    n = pos.shape[1]
+    grid = neighbors.make_grid(tuple(np.asarray(pos).min(axis=1) - l0), tuple(np.asarray(pos).max(axis=1) + l0),
+                               3.1 * l0, l0, 3.1 * l0)
+    nl = neighbors.build(pos, jnp.ones(n, bool), grid, 3.1 * l0)
+    pairs = ops.pair_geometry(pos, nl.idx)
+    lap_w = ops.hl_weights(pairs, 3.1 * l0, kernels.lattice_constants(3.1).n0, kernels.hl_lattice_scale(3.1))
+    y = np.asarray(pos[1])
+    top = jnp.asarray(np.isclose(y, depth - l0 / 2))
+    row = int(np.argmin(np.hypot(np.asarray(pos[0]) - 0.1, y - (depth - 2.5 * l0))))  # the second row, mid-layer
+    rho, member = jnp.full(n, 1000.0), jnp.ones(n, bool)
+    source = jnp.full(n, 5.0)  # a uniform compression: p > 0 under the surface
+    opts = SolverOptions(tol=1e-12, density_tol=0.0, preconditioner="none")
+    p_d = jnp.where(jnp.arange(n) == row, 50.0, 0.0)
+
+    def solve(dirichlet, penalty):
+        system = ppe.assemble(lap_w, pairs.j, member, dirichlet, rho, jnp.zeros(n), source, jnp.zeros(n), 1e-3,
+                              False, p_d, penalty)
+        coef = np.asarray(system.coef)
+        j = np.asarray(pairs.j)
+        dense = np.zeros((n, n))
+        np.add.at(dense, (np.repeat(np.arange(n), j.shape[1]), j.ravel()), coef.ravel())
+        np.testing.assert_allclose(dense, dense.T, atol=1e-14)
+        return np.asarray(ppe.solve(system, pairs.j, jnp.zeros(n), opts).p)
+
+    plain = solve(top, None)
+    np.testing.assert_allclose(solve(top, jnp.zeros(n)), plain, rtol=1e-10, atol=1e-9)
+    dirichlet = solve(top | (jnp.arange(n) == row), None)
+    scale = np.max(np.abs(plain))
+    at_row = []
+    for phi in (0.25, 0.5, 0.9, 0.999):
+        f = jnp.where(jnp.arange(n) == row, phi / (1 - phi), 0.0)
+        at_row.append(solve(top, f)[row])
+    assert plain[row] > at_row[0] > at_row[1] > at_row[2] > at_row[3]
+    assert abs(at_row[3] - 50.0) < 1e-3 * scale
+    others = np.arange(n) != row  # (a Dirichlet row's own entry is not solved for)
+    np.testing.assert_allclose(solve(top, jnp.where(jnp.arange(n) == row, 999.0, 0.0))[others], dirichlet[others],
+                               atol=1e-3 * scale)

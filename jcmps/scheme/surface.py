@@ -10,6 +10,17 @@ The free surface itself lies half a spacing beyond the centres of its particles.
 "extrapolated"`` a fluid surface row takes the pressure of that offset, p_D,i = max(0, −(l0/2) n̂_i·⟨∇p^k⟩_i)
 (``surface_pressure``), instead of 0: in a tank at rest p_D = ρ g l0/2 and the bottom reads ρ g H, not
 ρ g (H − l0/2); a drop in free fall (∇p ≈ 0) keeps p_D ≈ 0.
+
+``scheme.surface_blend`` replaces the two threshold rules by ramps, so that a row enters the free surface over a
+range of n and a instead of flipping at a threshold: φ_i = max(r(β n0 + δ_n n0, β n0 − δ_n n0; n_i) ·
+r(a_max − δ_a, a_max + δ_a; a_i), r(β_low n0 + δ_n' n0, β_low n0 − δ_n' n0; n_i)), r the linear ramp from 0 to 1
+between its first two arguments (``BLEND_N``, ``BLEND_A``, ``BLEND_SPARSE`` the half-widths δ). A row with
+0 < φ_i < 1 stays an unknown of the PPE with the penalty f_i = φ_i/(1 − φ_i) times its Laplacian diagonal
+Σ_j a_ij on the diagonal and f_i Σ_j a_ij p_D,i on the right-hand side: its pressure is the blend
+(1 − φ_i) p̄_i + φ_i p_D,i of its neighbours' weighted mean p̄_i and its surface value, a Dirichlet row at φ = 1
+(capped at 0.999) and an interior row at φ = 0. The operator stays symmetric positive definite. Rows below
+(β_low − δ_n') n0 and the count rule's rows stay Dirichlet rows. Measured on the Lobovsky dam break
+(docs/findings.md, "Wall-pressure noise"): the flags' flips were the largest source of the wall pressure's noise.
 """
 
 from __future__ import annotations
@@ -31,6 +42,16 @@ def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
     if gas is not None:
         few = few & (ops.neighbor_count(pairs, re, gas) == 0)
     return few
+
+
+BLEND_N = 0.03  # half-width of the n/n0 ramp around β
+BLEND_A = 0.05  # half-width of the asymmetry ramp around a_max
+BLEND_SPARSE = 0.05  # half-width of the n/n0 ramp around β_low
+
+
+def ramp(x, zero, one):
+    """0 at ``zero``, 1 at ``one``, linear between and clipped (either order)."""
+    return jnp.clip((x - zero) / (one - zero), 0.0, 1.0)
 
 
 def surface_pressure(p_old, pairs: ops.Pairs, re: float, n0: float, l0: float, rows_mask, corr):
@@ -55,20 +76,22 @@ class FreeSurface(eqx.Module):
     gas_volume: bool = eqx.field(static=True)  # gas neighbours weighted by their volume (multiphase only)
     multiphase: bool = eqx.field(static=True)
     extrapolated: bool = eqx.field(static=True)  # surface rows at p_D (``surface_pressure``), not 0
+    blend: bool = eqx.field(static=True, default=False)  # ramps instead of thresholds (the module docstring)
 
     @classmethod
     def of(cls, scheme):
         return cls(scheme.surface_beta, scheme.surface_asymmetry, scheme.surface_beta_low, scheme.surface_beta_gas,
                    scheme.surface_count, scheme.multiphase and scheme.surface_gas_volume, scheme.multiphase,
-                   scheme.surface_pressure == "extrapolated")
+                   scheme.surface_pressure == "extrapolated", scheme.surface_blend)
 
-    def values(self, surface, ctx, state, model):
-        """The Dirichlet values of the surface rows: p_D (``surface_pressure``) on fluid rows, or None (all 0)."""
+    def values(self, surface, ctx, state, model, phi=None):
+        """The Dirichlet values of the surface rows (and of the blended rows, ``phi`` > 0): p_D
+        (``surface_pressure``) on fluid rows, or None (all 0)."""
         if not self.extrapolated:
             return None
         m = ctx.masks
         corr = ctx.geo.get("corr")
-        rows_mask = surface & m.fluid & ~m.gas
+        rows_mask = (surface if phi is None else surface | (phi > 0)) & m.fluid & ~m.gas
         return ops.map_rows(lambda pb: surface_pressure(state.p, pb, model.re_n, model.n0_n, model.l0, rows_mask,
                                                         corr), ctx.pos_star, ctx.nl.idx)
 
@@ -82,17 +105,36 @@ class FreeSurface(eqx.Module):
                                        self.count * model.count_n)
         return out
 
-    def __call__(self, pairs, geo, m, model):
-        n_small = geo["n_small"]
+    def terms(self, pairs, geo, m, model):
+        """(ñ_i, a_i) of the test."""
         if self.gas_volume:
             # an expanded gas neighbour stands for its larger volume, not for void
-            n_test, asym = mp.volume_weighted_surface_terms(pairs, model.re_n, model.n0_n, m.active, m.gas, n_small,
-                                                            1.0 / self.beta_gas)
-        else:
-            n_test, asym = n_small, geo["asym"]
+            return mp.volume_weighted_surface_terms(pairs, model.re_n, model.n0_n, m.active, m.gas, geo["n_small"],
+                                                    1.0 / self.beta_gas)
+        return geo["n_small"], geo["asym"]
+
+    def weights(self, pairs, geo, surface, m, model):
+        """φ_i of the blended rows (the module docstring), 0 on the Dirichlet rows and off the surface; None
+        without ``blend``."""
+        if not self.blend:
+            return None
+        n0 = model.n0_n
+        n_test, asym = self.terms(pairs, geo, m, model)
+        low = jnp.where(m.gas, self.beta_gas, self.beta_low) * n0
+        phi = jnp.maximum(ramp(n_test, (self.beta + BLEND_N) * n0, (self.beta - BLEND_N) * n0)
+                          * ramp(asym, self.asymmetry - BLEND_A, self.asymmetry + BLEND_A),
+                          ramp(geo["n_small"], low + BLEND_SPARSE * n0, low - BLEND_SPARSE * n0))
+        return jnp.where(m.member & ~surface, jnp.minimum(phi, 0.999), 0.0)
+
+    def __call__(self, pairs, geo, m, model):
+        n_small = geo["n_small"]
+        n_test, asym = self.terms(pairs, geo, m, model)
         lopsided = asym > self.asymmetry
-        sparse = n_small < jnp.where(m.gas, self.beta_gas, self.beta_low) * model.n0_n
+        low = jnp.where(m.gas, self.beta_gas, self.beta_low) * model.n0_n
+        sparse = n_small < low
         surface = m.member & (n_test < self.beta * model.n0_n) & (lopsided | sparse)
+        if self.blend:  # the ramps take the threshold rows; only the emptiest rows stay Dirichlet rows
+            surface = m.member & (n_small < low - BLEND_SPARSE * model.n0_n)
         if self.count > 0:
             # a liquid/wall particle with fewer neighbours than count·N0 (default: fewer than on a flat free
             # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
