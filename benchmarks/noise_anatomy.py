@@ -8,12 +8,27 @@ extrapolated surface pressure; extra ``key=value`` overrides after the sub-comma
 * ``split``: from t = 0.7 s, 120 steps one at a time; the step-to-step change of the mean pressure of the PPE rows
   within 3 cm of sensor 2, and the part of it that the new right-hand side alone makes (the previous step's matrix
   solved with it); the rest is the matrix's (the particles' new arrangement).
+* ``pieces``: from t = 0.7 s, 100 steps one at a time; the source of step k+1 split into A = D_k u^{k+1} (what the
+  projection of step k left, D = (1/n0) Dn/Dt with step k's pairs), B = D_k (u^{k+1} − u^proj) (the stabilisation's
+  edit), C = (D_{k+1} − D_k) u^{k+1} (the operator's change as the particles move), E = D_{k+1}(u* − u^{k+1})
+  (gravity, viscosity) and F (ECS, the rest of the source); each part's pressure (the step's matrix solved with it
+  alone, to 1e-10) averaged over the PPE rows within 3 cm of sensor 2: mean, std, step-to-step RMS, correlation
+  with the total, and the part's RMS source there. R is the rest of the pressure (κ p^k, the Dirichlet values).
 
-    python3 benchmarks/noise_anatomy.py sensors|velocity|split [key=value ...]
+* ``surface``: from t = 0.7 s, 120 steps one at a time; each step's PPE solved again with the previous step's
+  free-surface rows (same matrix weights and source, p = 0 on the surface rows): the RMS of the change this makes
+  to the mean pressure of the rows within 3 cm of sensor 2, beside the step-to-step RMS of that mean, and the
+  surface rows that change per step (everywhere, and within 15 cm of sensor 2). Run with the default zero
+  surface pressure (``scheme.surface_pressure=zero``), which this solve uses, and for the threshold rules: with
+  ``scheme.surface_blend=true`` only the flip counts (of the Dirichlet rows that remain) mean something, since the
+  re-solve leaves out the blended rows' penalty.
+
+    python3 benchmarks/noise_anatomy.py sensors|velocity|split|pieces|surface [key=value ...]
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 
@@ -117,7 +132,103 @@ def split(extra):
                       "from_rhs_pa": float(r[1]), "from_matrix_pa": float(r[2])}))
 
 
+def pieces(extra):
+    sim = Simulation(load_config("dam_break", BASE + extra))
+    sim.run(t_end=0.7)
+    state, phys, model = sim.state, sim.physics, sim.model
+    dt = phys.dt
+    whole = jax.jit(lambda s: step(s, phys, model, dt))
+    upto_solve = jax.jit(lambda s: step(s, phys, model, dt, upto="ppe_solve"))
+    upto_projection = jax.jit(lambda s: step(s, phys, model, dt, upto="projection"))
+    tight = dataclasses.replace(model.solver, density_tol=0.0, tol=1e-10)
+
+    @jax.jit
+    def div(pairs, v):
+        return ops.dndt_hs(pairs, v, model.re_ppe, None) / model.n0_ppe
+
+    @jax.jit
+    def respond(system, j, x):  # the pressure of source x alone
+        rhs = jnp.where(system.unknown, x / dt / system.sqrt_diag, 0.0)
+        return ppe.solve(system._replace(rhs=rhs), j, jnp.zeros_like(x), tight, None, None).p
+
+    sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
+    names = ("A_left", "B_stabilise", "C_motion", "E_body", "F_ecs", "R_rest", "total")
+    rows, prev = [], None  # prev: the last step's context and its projected velocity
+    for _ in range(100):
+        c = upto_solve(state)
+        v_projected = upto_projection(state)["vel_new"]
+        new, _ = whole(state)
+        if prev is not None:
+            c0, v0 = prev
+            u1 = state.vel
+            dk_proj, dk_u1 = div(c0["pairs"], v0), div(c0["pairs"], u1)
+            d1_u1, d1_star = div(c["pairs"], u1), div(c["pairs"], c["vel_star"])
+            parts = [dk_proj, dk_u1 - dk_proj, d1_u1 - dk_u1, d1_star - d1_u1, c["source"] - d1_star]
+            system = c["system"]
+            unknown = np.asarray(system.unknown)
+            resp = [np.asarray(respond(system, c["pairs"].j, x)) for x in parts]
+            p1 = np.where(unknown, np.asarray(c["p"]), 0.0)
+            resp += [p1 - sum(resp), p1]
+            pos = np.asarray(c["pos_star"])
+            near = (np.hypot(pos[0] - sx, pos[1] - sy) < 0.03) & unknown
+            rows.append([float(r[near].mean()) for r in resp]
+                        + [float(np.sqrt(np.mean(np.asarray(x)[near] ** 2))) for x in parts])
+        prev = (c, v_projected)
+        state = new
+    a = np.array(rows)
+    total = a[:, len(names) - 1] - a[:, len(names) - 1].mean()
+    out = {"case": "pieces", "set": extra, "steps": len(a)}
+    for i, name in enumerate(names):
+        x = a[:, i]
+        out[name] = {"mean_pa": round(float(x.mean())), "std_pa": round(float(x.std())),
+                     "step_rms_pa": round(float(np.sqrt(np.mean(np.diff(x) ** 2)))),
+                     "corr_total": round(float(np.corrcoef(x - x.mean(), total)[0, 1]), 2) if x.std() > 0 else None}
+        if i < 5:
+            out[name]["source_rms_near"] = float(np.mean(a[:, len(names) + i]))
+    print(json.dumps(out))
+
+
+def surface(extra):
+    sim = Simulation(load_config("dam_break", BASE + ["scheme.surface_pressure=zero"] + extra))
+    sim.run(t_end=0.7)
+    state, phys, model = sim.state, sim.physics, sim.model
+    dt = phys.dt
+    whole = jax.jit(lambda s: step(s, phys, model, dt))
+    upto = jax.jit(lambda s: step(s, phys, model, dt, upto="ppe_solve"))
+
+    @jax.jit
+    def solve_with_surface(c, rows, p_old):
+        m = c["masks"]
+        system = ppe.assemble(c["geo"]["lap_w"], c["pairs"].j, m.member, rows, c["rho"], c["kappa"], c["source"],
+                              p_old, dt)
+        sol = ppe.solve(system, c["pairs"].j, p_old, model.solver, None, None)
+        return jnp.where(system.unknown, sol.p, 0.0), system.unknown
+
+    sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
+    rows, prev = [], None
+    for _ in range(120):
+        c = upto(state)
+        new, _ = whole(state)
+        if prev is not None:
+            p_own, unknown_own = solve_with_surface(c, c["surface"], state.p)
+            p_last, unknown_last = solve_with_surface(c, prev["surface"], state.p)
+            pos = np.asarray(c["pos_star"])
+            r = np.hypot(pos[0] - sx, pos[1] - sy)
+            near = (r < 0.03) & np.asarray(unknown_own) & np.asarray(unknown_last)
+            flipped = np.asarray(c["surface"]) != np.asarray(prev["surface"])
+            rows.append((np.asarray(p_own)[near].mean(), np.asarray(p_last)[near].mean(), flipped.sum(),
+                         (flipped & (r < 0.15)).sum()))
+        prev = c
+        state = new
+    a = np.array(rows, dtype=float)
+    print(json.dumps({"case": "surface", "set": extra, "steps": len(a), "mean_pa": float(a[:, 0].mean()),
+                      "step_rms_pa": float(np.sqrt(np.mean(np.diff(a[:, 0]) ** 2))),
+                      "surface_change_rms_pa": float(np.sqrt(np.mean((a[:, 0] - a[:, 1]) ** 2))),
+                      "flips_per_step": float(a[:, 2].mean()), "flips_within_15cm": float(a[:, 3].mean())}))
+
+
 if __name__ == "__main__":
-    if len(sys.argv) < 2 or sys.argv[1] not in ("sensors", "velocity", "split"):
+    cases = {"sensors": sensors, "velocity": velocity, "split": split, "pieces": pieces, "surface": surface}
+    if len(sys.argv) < 2 or sys.argv[1] not in cases:
         sys.exit(__doc__)
-    {"sensors": sensors, "velocity": velocity, "split": split}[sys.argv[1]](sys.argv[2:])
+    cases[sys.argv[1]](sys.argv[2:])
