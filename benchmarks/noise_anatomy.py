@@ -98,12 +98,24 @@ def velocity(extra):
                           "du_rms_near": rms(du, near), "speed_rms_near": rms(speed, near), "n_near": int(near.sum())}))
 
 
-def split(extra):
-    sim = Simulation(load_config("dam_break", BASE + extra))
+def stepping(sets):
+    """The dam break of ``BASE + sets`` run to t = 0.7 s: (sim, whole, upto), ``whole`` one jitted step of it and
+    ``upto(name)`` the jitted step cut after phase ``name`` (its context)."""
+    sim = Simulation(load_config("dam_break", BASE + sets))
     sim.run(t_end=0.7)
-    state, phys, model = sim.state, sim.physics, sim.model
+    phys, model = sim.physics, sim.model
     whole = jax.jit(lambda s: step(s, phys, model, phys.dt))
-    upto = jax.jit(lambda s: step(s, phys, model, phys.dt, upto="ppe_solve"))
+
+    def upto(name):
+        return jax.jit(lambda s: step(s, phys, model, phys.dt, upto=name))
+
+    return sim, whole, upto
+
+
+def split(extra):
+    sim, whole, upto_phase = stepping(extra)
+    state, model = sim.state, sim.model
+    upto = upto_phase("ppe_solve")
 
     @jax.jit
     def solve_with(system, j, b, p0):
@@ -133,13 +145,9 @@ def split(extra):
 
 
 def pieces(extra):
-    sim = Simulation(load_config("dam_break", BASE + extra))
-    sim.run(t_end=0.7)
-    state, phys, model = sim.state, sim.physics, sim.model
-    dt = phys.dt
-    whole = jax.jit(lambda s: step(s, phys, model, dt))
-    upto_solve = jax.jit(lambda s: step(s, phys, model, dt, upto="ppe_solve"))
-    upto_projection = jax.jit(lambda s: step(s, phys, model, dt, upto="projection"))
+    sim, whole, upto = stepping(extra)
+    state, model, dt = sim.state, sim.model, sim.physics.dt
+    upto_solve, upto_projection = upto("ppe_solve"), upto("projection")
     tight = dataclasses.replace(model.solver, density_tol=0.0, tol=1e-10)
 
     @jax.jit
@@ -189,12 +197,9 @@ def pieces(extra):
 
 
 def surface(extra):
-    sim = Simulation(load_config("dam_break", BASE + ["scheme.surface_pressure=zero"] + extra))
-    sim.run(t_end=0.7)
-    state, phys, model = sim.state, sim.physics, sim.model
-    dt = phys.dt
-    whole = jax.jit(lambda s: step(s, phys, model, dt))
-    upto = jax.jit(lambda s: step(s, phys, model, dt, upto="ppe_solve"))
+    sim, whole, upto_phase = stepping(["scheme.surface_pressure=zero"] + extra)
+    state, model, dt = sim.state, sim.model, sim.physics.dt
+    upto = upto_phase("ppe_solve")
 
     @jax.jit
     def solve_with_surface(c, rows, p_old):

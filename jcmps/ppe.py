@@ -136,9 +136,10 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
     """
     a = lap_w * (2.0 / (rho[:, None] + rho[j]))
     a = jnp.where(member[j], a, 0.0)
-    diag = jnp.sum(a, axis=1) + kappa / dt**2
+    lap_diag = jnp.sum(a, axis=1)
+    diag = lap_diag + kappa / dt**2
     if penalty is not None:
-        sigma = penalty * jnp.sum(a, axis=1)
+        sigma = penalty * lap_diag
         diag = diag + sigma
     unknown = member & ~dirichlet & (diag > 0)
     safe_diag = jnp.where(unknown, diag, 1.0)

@@ -121,7 +121,7 @@ def test_a_blended_surface_row_goes_from_an_unknown_to_a_dirichlet_row_continuou
     lap_w = ops.hl_weights(pairs, 3.1 * l0, kernels.lattice_constants(3.1).n0, kernels.hl_lattice_scale(3.1))
     y = np.asarray(pos[1])
     top = jnp.asarray(np.isclose(y, depth - l0 / 2))
-    row = int(np.argmin(np.hypot(np.asarray(pos[0]) - 0.1, y - (depth - 2.5 * l0))))  # the second row, mid-layer
+    row = int(np.argmin(np.hypot(np.asarray(pos[0]) - 0.1, y - (depth - 2.5 * l0))))  # the third row, mid-layer
     rho, member = jnp.full(n, 1000.0), jnp.ones(n, bool)
     source = jnp.full(n, 5.0)  # a uniform compression: p > 0 under the surface
     opts = SolverOptions(tol=1e-12, density_tol=0.0, preconditioner="none")

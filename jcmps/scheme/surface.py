@@ -128,13 +128,12 @@ class FreeSurface(eqx.Module):
 
     def __call__(self, pairs, geo, m, model):
         n_small = geo["n_small"]
-        n_test, asym = self.terms(pairs, geo, m, model)
-        lopsided = asym > self.asymmetry
         low = jnp.where(m.gas, self.beta_gas, self.beta_low) * model.n0_n
-        sparse = n_small < low
-        surface = m.member & (n_test < self.beta * model.n0_n) & (lopsided | sparse)
         if self.blend:  # the ramps take the threshold rows; only the emptiest rows stay Dirichlet rows
             surface = m.member & (n_small < low - BLEND_SPARSE * model.n0_n)
+        else:
+            n_test, asym = self.terms(pairs, geo, m, model)
+            surface = m.member & (n_test < self.beta * model.n0_n) & ((asym > self.asymmetry) | (n_small < low))
         if self.count > 0:
             # a liquid/wall particle with fewer neighbours than count·N0 (default: fewer than on a flat free
             # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
