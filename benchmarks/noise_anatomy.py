@@ -1,5 +1,7 @@
 """Where the Lobovsky wall-pressure noise lives (docs/findings.md, "Wall-pressure noise"), at l0 = 1 cm, 5 mm faces,
-extrapolated surface pressure; extra ``key=value`` overrides after the sub-command. Prints JSON lines.
+extrapolated surface pressure and the threshold free-surface rules (``scheme.surface_blend=false``, the scheme the
+findings were measured with; ``scheme.surface_blend=true`` after the sub-command reads the default scheme); extra
+``key=value`` overrides after the sub-command. Prints JSON lines.
 
 * ``sensors``: seven wall sensors in one run (the four far-wall ones, floor at x = 0.9, 1.2, 1.45 m): each one's
   noise (std of p minus its 50 ms centred mean over t ∈ [0.6, 1.0] s) and the correlation matrix of those parts.
@@ -18,8 +20,8 @@ extrapolated surface pressure; extra ``key=value`` overrides after the sub-comma
 * ``surface``: from t = 0.7 s, 120 steps one at a time; each step's PPE solved again with the previous step's
   free-surface rows (same matrix weights and source, p = 0 on the surface rows): the RMS of the change this makes
   to the mean pressure of the rows within 3 cm of sensor 2, beside the step-to-step RMS of that mean, and the
-  surface rows that change per step (everywhere, and within 15 cm of sensor 2). Run with the default zero
-  surface pressure (``scheme.surface_pressure=zero``), which this solve uses, and for the threshold rules: with
+  surface rows that change per step (everywhere, and within 15 cm of sensor 2). Run with zero surface pressure
+  (``scheme.surface_pressure=zero``), which this solve uses, and for the threshold rules: with
   ``scheme.surface_blend=true`` only the flip counts (of the Dirichlet rows that remain) mean something, since the
   re-solve leaves out the blended rows' penalty.
 
@@ -45,7 +47,8 @@ from jcmps.simulation import Simulation
 from jcmps.step import step
 from pressure_noise import NOISE_AVERAGE, NOISE_WINDOW, run  # benchmarks/ is on the path of a script run from it
 
-BASE = ["l0=0.01", "sensor_face=0.005", "run.progress=false", "scheme.surface_pressure=extrapolated"]
+BASE = ["l0=0.01", "sensor_face=0.005", "run.progress=false", "scheme.surface_pressure=extrapolated",
+        "scheme.surface_blend=false"]
 FLOOR_X = (0.9, 1.2, 1.45)  # m
 
 

@@ -102,13 +102,15 @@ class Scheme:
             none: p = S Δt/κ), and take a pressure that sends them apart several times faster than they met.
             Gas particles, and with ``multiphase`` liquid and wall particles with a gas neighbour, are exempt: they
             border gas, not void. 0 turns the rule off.
-        surface_pressure: the Dirichlet value of the free-surface rows: ``"zero"``, or ``"extrapolated"``, the
-            pressure half a spacing inside the surface, max(0, −(l0/2) n̂·∇p^k) on liquid rows
+        surface_pressure: the Dirichlet value of the free-surface rows: ``"zero"``, or ``"extrapolated"`` (the
+            default), the pressure half a spacing inside the surface, max(0, −(l0/2) n̂·∇p^k) on liquid rows
             (``jcmps.scheme.surface.surface_pressure``).
-        surface_blend: ramps in n and in the asymmetry instead of the thresholds β, a_max and β_low: a row enters
-            the free surface gradually, as a PPE unknown pulled towards its surface value by a penalty
-            φ/(1 − φ) times its Laplacian diagonal (``jcmps.scheme.surface``); only rows below (β_low − 0.05) n0
-            and the count rule's rows stay Dirichlet rows. Off (the default): the threshold rules.
+        surface_blend: ramps in n and in the asymmetry instead of the thresholds β, a_max and β_low on the fluid
+            rows with no solid neighbour: such a row enters the free surface gradually, as a PPE unknown pulled
+            towards its surface value by a penalty φ/(1 − φ) times its Laplacian diagonal
+            (``jcmps.scheme.surface``); rows below (β_low − 0.05) n0 and the count rule's rows stay Dirichlet rows,
+            and rows that touch a wall keep the thresholds (their flag's change is the contact). On by default;
+            off: the threshold rules everywhere.
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
         fds: with ``multiphase``, smooth the density at phase interfaces (FDS, ``jcmps.multiphase``); off, every
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
@@ -186,8 +188,8 @@ class Scheme:
     surface_beta_low: float = 0.8
     surface_beta_gas: float = 0.5
     surface_count: float = 0.65
-    surface_pressure: Literal["zero", "extrapolated"] = "zero"
-    surface_blend: bool = False
+    surface_pressure: Literal["zero", "extrapolated"] = "extrapolated"
+    surface_blend: bool = True
     multiphase: bool = False
     fds: bool = True
     gas_ecs: bool = True

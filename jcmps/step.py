@@ -98,7 +98,7 @@ def pair_sums(pairs: ops.Pairs, vel, model: Model, sch: StepScheme, m: Masks) ->
         "n_ppe": ops.number_density(pairs, model.re_ppe, None),
         "lap_w": ops.hl_weights(pairs, model.re_ppe, model.n0_ppe, model.hl_scale, m.member) if sch.laplacian == "hl"
         else (2 * ops.DIM / (lam * model.n0_ppe)) * ops.pair_weights(pairs, model.re_ppe, m.member),
-        **sch.surface.pair_sums(pairs, model, m.gas),
+        **sch.surface.pair_sums(pairs, model, m.gas, m.solid),
         **sch.gradient.pair_sums(pairs, model),
     }
     if sch.source.needs_rate_now:

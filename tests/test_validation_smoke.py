@@ -29,11 +29,11 @@ from jcmps.scenes.tanks import KO_L
 # case -> the coarse settings (overrides for run_case, and the l0 series of a convergence case) and the figures:
 # {path in the JSON result: (recorded value, absolute tolerance)}
 SMOKE: dict[str, dict] = {
-    # 382 particles, 0.5 s: the coarse tank settles 4.7 % below rho g H (2.0 % at l0 = 1 cm, 1 s)
+    # 382 particles, 0.5 s: the coarse tank settles 3.0 % below rho g H
     "hydrostatic": {
         "overrides": ["l0=0.02", "run.t_end=0.5"],
-        "figures": {"value": (0.0474, 0.01), "drift": (0.0020, 0.003), "fluctuation": (0.0130, 0.005),
-                    "mean_n_ratio_final": (0.9932, 0.005), "fluid_particles_lost": (0, 0)},
+        "figures": {"value": (0.0303, 0.01), "drift": (0.0029, 0.003), "fluctuation": (0.0120, 0.005),
+                    "mean_n_ratio_final": (0.9929, 0.005), "fluid_particles_lost": (0, 0)},
     },
     # L/10, to T = 3.13: the surge front against Koshizuka & Oka's MPS and their experiment
     "dambreak_ko": {
@@ -44,16 +44,16 @@ SMOKE: dict[str, dict] = {
     # robust figure; the peaks and the band fraction are one splashing draw
     "dambreak_lobovsky": {
         "overrides": ["l0=0.03"],
-        "figures": {"sensor1.peak_t_star": (2.835, 0.15), "sensor2.peak_t_star": (2.835, 0.2),
-                    "sensor1.peak_p_star": (4.12, 3.0), "value": (0.284, 0.2)},
+        "figures": {"sensor1.peak_t_star": (2.54, 0.15), "sensor2.peak_t_star": (2.54, 0.2),
+                    "sensor1.peak_p_star": (3.87, 3.0), "value": (0.392, 0.2)},
     },
-    # e0/l0 = 5 and 10: the period error halves with l0 (3.0 % -> 1.6 %); the pressure amplitude against
-    # rho_l h omega v0 (0.92 -> 0.94; within 10 % at e0/l0 = 20, the slow tier's tests/test_multiphase.py)
+    # e0/l0 = 5 and 10: the period error falls with l0 (1.6 % -> 0.96 %); the pressure amplitude against
+    # rho_l h omega v0 (0.95 at e0/l0 = 10; within 10 % at e0/l0 = 20, the slow tier's tests/test_multiphase.py)
     "piston": {
         "resolutions": (0.01, 0.005),
-        "figures": {"resolutions.0.rel_error": (0.0297, 0.005), "resolutions.1.rel_error": (0.0162, 0.005),
-                    "resolutions.1.period_s": (0.03711, 0.0003), "resolutions.1.gas_area_change": (0.00056, 0.0005),
-                    "resolutions.1.amplitude_ratio": (0.943, 0.02), "resolutions.1.converged": (True, None)},
+        "figures": {"resolutions.0.rel_error": (0.0161, 0.005), "resolutions.1.rel_error": (0.0096, 0.005),
+                    "resolutions.1.period_s": (0.03736, 0.0003), "resolutions.1.gas_area_change": (0.00056, 0.0005),
+                    "resolutions.1.amplitude_ratio": (0.948, 0.02), "resolutions.1.converged": (True, None)},
         "checks": {"the period error falls with l0":
                    lambda r: r["resolutions"][1]["rel_error"] < r["resolutions"][0]["rel_error"]},
     },
@@ -74,8 +74,8 @@ SMOKE: dict[str, dict] = {
     "liquid_impact": {
         "overrides": ["l0=0.01"],
         "figures": {"stopped_no_gas": (None, None), "stopped_gas": (None, None),
-                    "peak_ratio_no_gas": (1.035, 0.05), "pocket_eos_rel_error": (0.018, 0.05),
-                    "cushion_ratio": (0.56, 0.4)},
+                    "peak_ratio_no_gas": (1.008, 0.05), "pocket_eos_rel_error": (0.004, 0.05),
+                    "cushion_ratio": (0.19, 0.4)},
     },
     # l0 = 1 cm, 20 deg (the validation adds 30 deg): the force rate between von Karman (0) and Wagner (1), and C_p
     # of the 2 l0 sensors against Zhao & Faltinsen (17.8); the 10 mm taps hold one or two wall particles at this
@@ -83,17 +83,17 @@ SMOKE: dict[str, dict] = {
     "wedge_wagner": {
         "resolutions": (0.01,),
         "options": {"angles": (20.0,)},
-        "figures": {"runs.0.position": (0.544, 0.1), "runs.0.cp_max_2l0_sensors": (18.45, 1.5),
+        "figures": {"runs.0.position": (0.794, 0.1), "runs.0.cp_max_2l0_sensors": (17.36, 1.5),
                     "force_between_von_karman_and_wagner": (True, None)},
     },
-    # l0 = 1 cm, 3 m/s (the validation adds air at 2 and 4 m/s): in void an acoustic peak (1.59 rho_l c_l V);
+    # l0 = 1 cm, 3 m/s (the validation adds air at 2 and 4 m/s): in void an acoustic peak (1.37 rho_l c_l V);
     # with air the cushion (gas under the plate) below its no-escape bound; the plate's momentum balance closes
     # to round-off
     "plate_cushion": {
         "overrides": ["l0=0.01"],
         "options": {"speeds": (3.0,)},
-        "figures": {"value": (2.7e-14, 1e-10), "runs.0.peak_pa": (4.77e5, 0.7e5),
-                    "runs.1.cushion_peak_pa": (3.81e4, 1.5e4), "runs.1.peak_pa": (5.32e4, 4e4),
+        "figures": {"value": (2.5e-14, 1e-10), "runs.0.peak_pa": (4.11e5, 0.7e5),
+                    "runs.1.cushion_peak_pa": (4.36e4, 1.5e4), "runs.1.peak_pa": (7.17e4, 4e4),
                     "runs.0.stopped": (None, None), "runs.1.stopped": (None, None)},
         "checks": {
             "every cushion peak below its no-escape bound":

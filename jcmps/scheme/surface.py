@@ -11,16 +11,22 @@ The free surface itself lies half a spacing beyond the centres of its particles.
 (``surface_pressure``), instead of 0: in a tank at rest p_D = ρ g l0/2 and the bottom reads ρ g H, not
 ρ g (H − l0/2); a drop in free fall (∇p ≈ 0) keeps p_D ≈ 0.
 
-``scheme.surface_blend`` replaces the two threshold rules by ramps, so that a row enters the free surface over a
-range of n and a instead of flipping at a threshold: φ_i = max(r(β n0 + δ_n n0, β n0 − δ_n n0; n_i) ·
-r(a_max − δ_a, a_max + δ_a; a_i), r(β_low n0 + δ_n' n0, β_low n0 − δ_n' n0; n_i)), r the linear ramp from 0 to 1
-between its first two arguments (``BLEND_N``, ``BLEND_A``, ``BLEND_SPARSE`` the half-widths δ). A row with
-0 < φ_i < 1 stays an unknown of the PPE with the penalty f_i = φ_i/(1 − φ_i) times its Laplacian diagonal
-Σ_j a_ij on the diagonal and f_i Σ_j a_ij p_D,i on the right-hand side: its pressure is the blend
-(1 − φ_i) p̄_i + φ_i p_D,i of its neighbours' weighted mean p̄_i and its surface value, a Dirichlet row at φ = 1
-(capped at 0.999) and an interior row at φ = 0. The operator stays symmetric positive definite. Rows below
-(β_low − δ_n') n0 and the count rule's rows stay Dirichlet rows. Measured on the Lobovsky dam break
-(docs/findings.md, "Wall-pressure noise"): the flags' flips were the largest source of the wall pressure's noise.
+``scheme.surface_blend`` replaces the two threshold rules by ramps on the fluid rows that have no solid (wall or
+dummy) neighbour within re_n, so that such a row enters the free surface over a range of n and a instead of
+flipping at a threshold: φ_i = max(r(β n0 + δ_n n0, β n0 − δ_n n0; n_i) · r(a_max − δ_a, a_max + δ_a; a_i),
+r(β_low n0 + δ_n' n0, β_low n0 − δ_n' n0; n_i)), r the linear ramp from 0 to 1 between its first two arguments
+(``BLEND_N``, ``BLEND_A``, ``BLEND_SPARSE`` the half-widths δ). A row with 0 < φ_i < 1 stays an unknown of the PPE
+with the penalty f_i = φ_i/(1 − φ_i) times its Laplacian diagonal Σ_j a_ij on the diagonal and f_i Σ_j a_ij p_D,i
+on the right-hand side: its pressure is the blend (1 − φ_i) p̄_i + φ_i p_D,i of its neighbours' weighted mean p̄_i
+and its surface value, a Dirichlet row at φ = 1 (capped at 0.999) and an interior row at φ = 0. The operator stays
+symmetric positive definite. Rows below (β_low − δ_n') n0 and the count rule's rows stay Dirichlet rows.
+
+Why not the rows that touch a solid: there the change of the flag is the contact itself, a liquid surface closed
+by a wall or a body within a step, and a ramp spreads the impact over the gap's closing. Blending every row
+(wall rows included) lowered the plate's void peak from 4.8e5 to 1.5e5 Pa, the liquid impact's acoustic peak
+from 1.03 to 0.77 ρ c V, and pushed the wedge's force rate past Wagner's (docs/findings.md, "Wall-pressure
+noise"). On the Lobovsky dam break the flags' flips in the bulk were the largest source of the wall pressure's
+noise.
 """
 
 from __future__ import annotations
@@ -95,9 +101,12 @@ class FreeSurface(eqx.Module):
         return ops.map_rows(lambda pb: surface_pressure(state.p, pb, model.re_n, model.n0_n, model.l0, rows_mask,
                                                         corr), ctx.pos_star, ctx.nl.idx)
 
-    def pair_sums(self, pairs, model, gas) -> dict:
-        """The sums over one block of rows that the test needs besides n_i: ``asym`` and ``few``."""
+    def pair_sums(self, pairs, model, gas, solid) -> dict:
+        """The sums over one block of rows that the test needs besides n_i: ``asym``, ``few`` and, with ``blend``,
+        ``touches_solid`` (a wall or dummy neighbour within re_n)."""
         out = {}
+        if self.blend:
+            out["touches_solid"] = ops.neighbor_count(pairs, model.re_n, solid) > 0
         if not self.gas_volume:
             out["asym"] = ops.asymmetry(pairs, model.re_n, model.n0_n, None)
         if self.count > 0:
@@ -124,16 +133,21 @@ class FreeSurface(eqx.Module):
         phi = jnp.maximum(ramp(n_test, (self.beta + BLEND_N) * n0, (self.beta - BLEND_N) * n0)
                           * ramp(asym, self.asymmetry - BLEND_A, self.asymmetry + BLEND_A),
                           ramp(geo["n_small"], low + BLEND_SPARSE * n0, low - BLEND_SPARSE * n0))
-        return jnp.where(m.member & ~surface, jnp.minimum(phi, 0.999), 0.0)
+        return jnp.where(self.blended_rows(geo, m) & ~surface, jnp.minimum(phi, 0.999), 0.0)
+
+    @staticmethod
+    def blended_rows(geo, m):
+        """The rows that ``blend`` ramps: fluid rows with no solid neighbour (the module docstring)."""
+        return m.fluid & ~geo["touches_solid"]
 
     def __call__(self, pairs, geo, m, model):
         n_small = geo["n_small"]
         low = jnp.where(m.gas, self.beta_gas, self.beta_low) * model.n0_n
-        if self.blend:  # the ramps take the threshold rows; only the emptiest rows stay Dirichlet rows
-            surface = m.member & (n_small < low - BLEND_SPARSE * model.n0_n)
-        else:
-            n_test, asym = self.terms(pairs, geo, m, model)
-            surface = m.member & (n_test < self.beta * model.n0_n) & ((asym > self.asymmetry) | (n_small < low))
+        n_test, asym = self.terms(pairs, geo, m, model)
+        surface = m.member & (n_test < self.beta * model.n0_n) & ((asym > self.asymmetry) | (n_small < low))
+        if self.blend:  # on the blended rows the ramps take the threshold rows; only the emptiest stay Dirichlet
+            emptiest = m.member & (n_small < low - BLEND_SPARSE * model.n0_n)
+            surface = jnp.where(self.blended_rows(geo, m), emptiest, surface)
         if self.count > 0:
             # a liquid/wall particle with fewer neighbours than count·N0 (default: fewer than on a flat free
             # surface) is free surface whatever its n: a close neighbour inflates n (w = re/r − 1), not the count
