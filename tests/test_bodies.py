@@ -200,6 +200,7 @@ def test_free_fall_in_void_follows_gravity_and_the_momentum_balance_closes():
     np.testing.assert_allclose(b["fy"], 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_plate_momentum_balance_through_an_impact():
     """M ΔV = Σ (M g + F) Δt over an impact in void (the recorded force is the one that moved the plate)."""
     from jcmps.validate import plate_run
@@ -235,6 +236,7 @@ def test_cushion_bound_energy_balance():
     assert cushion_bound(mass, 2 * speed, gap, width, p_atm, 1.4, 0.0)[1] > p
 
 
+@pytest.mark.slow
 def test_a_floating_body_carries_its_weight_archimedes(monkeypatch):
     """A free rectangle with M = ρ B d released at its Archimedes draft d: over 0.3 s its mean fluid force is Mg
     within 5 % and it stays within l0 of the draft."""

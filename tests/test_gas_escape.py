@@ -51,6 +51,7 @@ def test_adaptive_run_keeps_the_courant_number_and_reaches_t_end():
     assert cfg.run.t_end - 0.5 * sim.dt <= t[-1] < cfg.run.t_end + 0.5 * sim.dt  # stops on reaching t_end
 
 
+@pytest.mark.slow
 def test_gas_speed_limit_slows_only_the_gas_particles_above_the_cap():
     """One step of the piston struck at 1 m/s, with and without a cap of M = 1e-4 (0.034 m/s at Cs_gas = 340 m/s):
     the same pressure and liquid velocities (the cap acts after the projection), and each gas velocity is the
@@ -216,6 +217,7 @@ def test_phase_source_counts_a_compressed_gas_by_its_volume():
     assert np.array_equal(np.asarray(n_vol)[g], np.asarray(n)[g])
 
 
+@pytest.mark.slow
 def test_phase_source_keeps_the_piston_gas_spring():
     """With liquid rows measuring their own phase (the gas rows still read the liquid piston's approach), the
     liquid piston on a gas layer keeps ω² = ρ_g Cs² / (ρ_l h e0) within 3 %. Its pressure amplitude is below

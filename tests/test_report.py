@@ -24,6 +24,7 @@ def _csv(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_stability_table_records_outcomes_and_named_causes(tmp_path):
     def explode(sim):
         raise RuntimeError("planted crash")

@@ -73,6 +73,7 @@ def test_neighbour_overflow_grows_capacity_and_matches_roomy_run():
     np.testing.assert_allclose(np.asarray(res.state.p), np.asarray(ref.state.p), rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_capacity_overflow_mid_run_grows_and_matches_a_run_started_large():
     """Started with exactly the neighbour capacities its first step needs, the K&O dam break overflows later: the
     collapsing column packs more neighbours into a particle's disc than the lattice at rest. The overflowing chunk
