@@ -174,6 +174,7 @@ def test_body_input_errors():
         Simulation(load_config("wedge_entry", ["deadrise=85"]))
 
 
+@pytest.mark.slow
 def test_prescribed_motion_moves_body_particles_and_sensors(tmp_path):
     sim = Simulation(load_config("wedge_entry", ["l0=0.01", "run.t_end=0.003", "run.progress=false"]))
     start = np.asarray(sim.state.pos)

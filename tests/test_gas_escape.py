@@ -75,6 +75,7 @@ def test_gas_speed_limit_slows_only_the_gas_particles_above_the_cap():
         load_config("piston", ["scheme.gas_speed_limit=-1"])
 
 
+@pytest.mark.slow
 def test_a_gas_particle_inside_a_wall_layer_leaves_the_fluid():
     """``scheme.drop_gas_in_walls``: a gas particle moved to 0.4 l0 from a dummy particle (inside the channel's
     wall layers) is deactivated in the next step and counted with the particles that left; no other particle changes
