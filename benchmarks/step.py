@@ -2,7 +2,11 @@
 
 Usage::
 
-    python3 benchmarks/step.py [--sizes 4000,16000,64000] [--steps N] [--repeats R] [--quick]
+    python3 benchmarks/step.py [--sizes 4000,16000,64000] [--steps N] [--repeats R] [--quick] [--set key=value ...]
+
+``--set`` applies configuration overrides to every dam-break run of the benchmark (for example
+``--set scheme.surface_blend=false`` to time the step without a part of the scheme); compare two such runs as a
+ratio on the same, otherwise idle machine.
 
 Prints one JSON object per line on stdout, one line per requested size (progress goes to stderr). For each size:
 
@@ -105,9 +109,12 @@ def log(message: str) -> None:
 # ---------------------------------------------------------------------------------------------------------------
 
 
+EXTRA: list[str] = []  # the ``--set`` overrides, applied to every configuration
+
+
 def scene_config(k: int, overrides: tuple[str, ...] = ()):
     """The dam-break configuration at l0 = BASE_L0 / k, with extra ``table.key=value`` overrides."""
-    return load_config(SCENE, [f"l0={BASE_L0 / k!r}", "run.progress=false", *overrides])
+    return load_config(SCENE, [f"l0={BASE_L0 / k!r}", "run.progress=false", *EXTRA, *overrides])
 
 
 def particle_counts(k: int) -> tuple[int, int]:
@@ -432,6 +439,8 @@ def parse_args(argv=None):
         "JCMPS_DATA", "/work/shared/data").rstrip("/")), "peers"), help="folder of the peer figures")
     parser.add_argument("--two-phase-scene", default="dam_break_air",
                         help="multiphase scene whose full step's compile time is reported (none: skip)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="configuration override for every dam-break run (repeatable)")
     args = parser.parse_args(argv)
     args.sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     if args.quick:
@@ -448,6 +457,7 @@ def steps_for(args) -> int:
 
 def main(argv=None) -> None:
     args = parse_args(argv)
+    EXTRA[:] = args.set
     done: dict[int, dict] = {}
     for size in args.sizes:
         k = choose_k(size)
@@ -459,7 +469,7 @@ def main(argv=None) -> None:
             done[k] = bench_size(k, steps, args)
             done[k]["bench_s"] = time.perf_counter() - t0
             log(f"  size {size} took {done[k]['bench_s']:.1f} s")
-        print(json.dumps(rounded({"requested_size": size, **done[k]})), flush=True)
+        print(json.dumps(rounded({"requested_size": size, "set": args.set, **done[k]})), flush=True)
     summary = {"summary": True, "sizes": [r["n_particles"] for r in done.values()],
                "ms_per_step": [r["ms_per_step"] for r in done.values()]}
     if len(done) >= 2:
