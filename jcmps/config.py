@@ -109,8 +109,8 @@ class Scheme:
             rows with no solid neighbour: such a row enters the free surface gradually, as a PPE unknown pulled
             towards its surface value by a penalty φ/(1 − φ) times its Laplacian diagonal
             (``jcmps.scheme.surface``); rows below (β_low − 0.05) n0 and the count rule's rows stay Dirichlet rows,
-            and rows that touch a wall keep the thresholds (their flag's change is the contact). On by default;
-            off: the threshold rules everywhere.
+            and rows with a wall or dummy neighbour keep the thresholds (their flag's change is the contact). On
+            by default; off: the threshold rules everywhere.
         multiphase: compile the variable-density and gas terms (see the multiphase PPE).
         fds: with ``multiphase``, smooth the density at phase interfaces (FDS, ``jcmps.multiphase``); off, every
             particle keeps its phase's ρ0 in the Laplacian weight and the pressure acceleration.
