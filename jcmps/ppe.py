@@ -44,8 +44,11 @@ class PPESystem(NamedTuple):
         sqrt_diag: (N,) √D_i (1 on non-unknown rows).
         rhs: (N,) b̂.
         unknown: (N,) bool, rows solved for.
-        density_scale: () max over unknown rows of Δt² √D_i: a scaled residual r̂ bounds the one-step number-density
-            error it leaves by |δn_i/n0| ≲ Δt² |r_i| = Δt² √D_i |r̂_i| ≤ density_scale ‖r̂‖_∞ (see ``tolerance``).
+        density_scale: () max over unknown rows of Δt² √D_i/(1 + f_i): a scaled residual r̂ bounds the one-step
+            number-density error it leaves by |δn_i/n0| ≲ Δt² |r_i|/(1 + f_i) = Δt² √D_i |r̂_i|/(1 + f_i) ≤
+            density_scale ‖r̂‖_∞ (see ``tolerance``). f_i is a blended row's penalty (0 elsewhere): that row is
+            (1 + f_i) = 1/(1 − φ_i) times the blend (1 − φ_i)(interior row) + φ_i (p_i − p_D,i), so its residual
+            weighs on the density through its interior part only.
     """
 
     coef: jax.Array
@@ -155,7 +158,9 @@ def assemble(lap_w, j, member, dirichlet, rho, kappa, source, p_old, dt,
         if penalty is not None:
             b = b + sigma * dirichlet_value
     rhs = jnp.where(unknown, b / sqrt_diag, 0.0)
-    density_scale = dt**2 * jnp.max(jnp.where(unknown, sqrt_diag, 0.0))
+    # a blended row is (1 + f_i) times the blend of its interior row: its residual in density terms is r_i/(1 + f_i)
+    density_weight = sqrt_diag if penalty is None else sqrt_diag / (1.0 + penalty)
+    density_scale = dt**2 * jnp.max(jnp.where(unknown, density_weight, 0.0))
     return PPESystem(coef=coef, sqrt_diag=sqrt_diag, rhs=rhs, unknown=unknown, density_scale=density_scale)
 
 

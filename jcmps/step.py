@@ -80,13 +80,15 @@ def particle_masks(state: State, model: Model) -> Masks:
                  solid=(kind == WALL) | (kind == DUMMY), wall=kind == WALL, dummy=kind == DUMMY, gas=gas)
 
 
-def pair_sums(pairs: ops.Pairs, vel, model: Model, sch: StepScheme, m: Masks) -> dict[str, jax.Array]:
-    """The per-row sums of the step that need only the predicted geometry and u^k, in one pass over a block of rows:
+def pair_sums(pairs: ops.Pairs, vel, p_old, model: Model, sch: StepScheme, m: Masks) -> dict[str, jax.Array]:
+    """The per-row sums of the step that need only the predicted geometry, u^k and p^k, in one pass over a block
+    of rows:
 
     ``lap_u`` (rows, 2) ⟨∇²u^k⟩ (standard Laplacian, re_ppe, fluid and wall neighbours); ``n_small`` n_i at re_n
     and ``n_ppe`` at re_ppe (active neighbours); ``lap_w`` (rows, K) the PPE Laplacian weights L_ij (fluid and
     wall neighbours: HL (5 − d) s_HL re/r³ or standard 2d/(λ n0) w); and what the parts ask for: the free-surface
-    terms (``asym``, ``few``), ``dndt_now`` (Dn/Dt)[u^k] for ECS, ``corr`` the GC matrix C_i (rows, 2, 2).
+    terms (``asym``, ``few``, the extrapolation's sums of p^k), ``dndt_now`` (Dn/Dt)[u^k] for ECS, ``corr`` the GC
+    matrix C_i (rows, 2, 2).
 
     The list holds active particles only (``neighbors.build``), so the sums over active neighbours need no mask.
     """
@@ -98,7 +100,7 @@ def pair_sums(pairs: ops.Pairs, vel, model: Model, sch: StepScheme, m: Masks) ->
         "n_ppe": ops.number_density(pairs, model.re_ppe, None),
         "lap_w": ops.hl_weights(pairs, model.re_ppe, model.n0_ppe, model.hl_scale, m.member) if sch.laplacian == "hl"
         else (2 * ops.DIM / (lam * model.n0_ppe)) * ops.pair_weights(pairs, model.re_ppe, m.member),
-        **sch.surface.pair_sums(pairs, model, m.gas, m.solid),
+        **sch.surface.pair_sums(pairs, p_old, model, m.gas, m.solid),
         **sch.gradient.pair_sums(pairs, model),
     }
     if sch.source.needs_rate_now:
@@ -139,7 +141,7 @@ def step(state: State, phys: Physics, model: Model, dt: jax.Array | float, upto:
     pairs = ops.pair_geometry(pos_star, nl.idx)  # whole list: for the terms that are not summed block by block
     if reached("neighbours", nl=nl, pairs=pairs):
         return done
-    geo = ops.map_rows(lambda pb: pair_sums(pb, state.vel, model, sch, m), pos_star, nl.idx)       # pair sums
+    geo = ops.map_rows(lambda pb: pair_sums(pb, state.vel, state.p, model, sch, m), pos_star, nl.idx)       # pair sums
     if reached("pair_sums", geo=geo):
         return done
     vel_star = jnp.where(m.fluid, vel_pred + dt * phys.nu[phase] * geo["lap_u"].T, vel_pred)       # viscosity

@@ -11,7 +11,7 @@ from jcmps import operators as ops
 from jcmps.particles import FLUID, WALL
 from jcmps.probes import Probe, hat_integral, probe_pressures
 from jcmps.scenes import geometry
-from jcmps.scheme.surface import surface_pressure
+from jcmps.scheme.surface import extrapolation_sums, surface_pressure
 
 
 def far_wall(l0: float, width: float = 0.4, height: float = 0.3):
@@ -99,7 +99,8 @@ def test_the_surface_row_takes_the_pressure_half_a_spacing_inside_the_surface():
     pairs = ops.pair_geometry(jnp.asarray(pos), nl.idx)
     corr = ops.gc_matrix(pairs, re, n0, None, 0.3)[0]
     top = np.isclose(pos[1], depth - l0 / 2) & (pos[0] > 0.05) & (pos[0] < 0.25)  # away from the block's sides
-    p_d = np.asarray(surface_pressure(jnp.asarray(p), pairs, re, n0, l0, jnp.asarray(top), corr))
+    sums = extrapolation_sums(jnp.asarray(p), pairs, re, n0)
+    p_d = np.asarray(surface_pressure(sums["surface_normal"], sums["surface_grad"], l0, jnp.asarray(top), corr))
     assert np.allclose(p_d[top], 1000 * 9.81 * l0 / 2, rtol=1e-9)
     assert np.all(p_d[~top] == 0.0)
 

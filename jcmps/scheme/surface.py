@@ -60,15 +60,33 @@ def ramp(x, zero, one):
     return jnp.clip((x - zero) / (one - zero), 0.0, 1.0)
 
 
-def surface_pressure(p_old, pairs: ops.Pairs, re: float, n0: float, l0: float, rows_mask, corr):
+def extrapolation_sums(p_old, pairs: ops.Pairs, re: float, n0: float) -> dict:
+    """The two sums of one block of rows that ``surface_pressure`` needs, over every neighbour within ``re``: the
+    asymmetry vector A_i = (1/n0) Σ_j w_ij r_ij/r (``surface_normal``, (rows, 2)) and the uncorrected sum
+    G_i = (1/n0) Σ_j (p_j − p_i) w_ij r_ij/r² of the previous pressure (``surface_grad``, (rows, 2)); computed in
+    the step's pair-sum pass, so the extrapolation needs no pass of its own."""
+    ax, ay = ops.asymmetry_vector(pairs, re, n0)
+    w = ops.pair_weights(pairs, re) * pairs.inv_r**2 / n0
+    dp = jnp.where(pairs.valid, p_old[pairs.j] - ops.rows(pairs, p_old)[:, None], 0.0) * w
+    return {"surface_normal": jnp.stack([ax, ay], axis=1),
+            "surface_grad": jnp.stack([jnp.sum(dp * pairs.dx, axis=1), jnp.sum(dp * pairs.dy, axis=1)], axis=1)}
+
+
+def surface_pressure(normal_sum, grad_sum, l0: float, rows_mask, corr):
     """p_D,i = max(0, −(l0/2) n̂_i·⟨∇p^k⟩_i) on the rows in ``rows_mask`` (0 elsewhere): the pressure half a spacing
-    inside the surface, extrapolated along the outward normal n̂_i = −A_i/|A_i|, A_i = Σ_j w_ij r_ij/r, with the
-    corrected gradient ⟨∇p^k⟩_i = (1/n0) Σ_j (p_j − p_i) w_ij C_i r_ij/r² of the previous pressure (``corr`` = C,
-    (N, 2, 2), or None for d I)."""
-    nx, ny, size = ops.outward_normal(pairs, re)
-    grad = ops.gradient(p_old, pairs, re, n0, "difference", None, corr)
-    p_d = -0.5 * l0 * (nx * grad[0] + ny * grad[1])
-    return jnp.where(ops.rows(pairs, rows_mask) & (size > 0), jnp.maximum(p_d, 0.0), 0.0)
+    inside the surface, extrapolated along the outward normal n̂_i = −A_i/|A_i|, with the corrected gradient
+    ⟨∇p^k⟩_i = C_i G_i of the previous pressure (A_i, G_i from ``extrapolation_sums``; ``corr`` = C, (N, 2, 2), or
+    None for d I). Rows with A_i = 0 (no outward direction) take 0."""
+    ax, ay = normal_sum[:, 0], normal_sum[:, 1]
+    size = jnp.sqrt(ax * ax + ay * ay)
+    safe = jnp.where(size > 0, size, 1.0)
+    gx, gy = grad_sum[:, 0], grad_sum[:, 1]
+    if corr is None:
+        grad = (ops.DIM * gx, ops.DIM * gy)
+    else:
+        grad = (corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy)
+    p_d = 0.5 * l0 * (ax * grad[0] + ay * grad[1]) / safe  # −(l0/2) n̂·∇p with n̂ = −A/|A|
+    return jnp.where(rows_mask & (size > 0), jnp.maximum(p_d, 0.0), 0.0)
 
 
 class FreeSurface(eqx.Module):
@@ -95,20 +113,22 @@ class FreeSurface(eqx.Module):
         (``surface_pressure``) on fluid rows, or None (all 0)."""
         if not self.extrapolated:
             return None
-        m = ctx.masks
-        corr = ctx.geo.get("corr")
+        m, geo = ctx.masks, ctx.geo
         rows_mask = (surface if phi is None else surface | (phi > 0)) & m.fluid & ~m.gas
-        return ops.map_rows(lambda pb: surface_pressure(state.p, pb, model.re_n, model.n0_n, model.l0, rows_mask,
-                                                        corr), ctx.pos_star, ctx.nl.idx)
+        return surface_pressure(geo["surface_normal"], geo["surface_grad"], model.l0, rows_mask, geo.get("corr"))
 
-    def pair_sums(self, pairs, model, gas, solid) -> dict:
-        """The sums over one block of rows that the test needs besides n_i: ``asym``, ``few`` and, with ``blend``,
-        ``touches_solid`` (a wall or dummy neighbour within re_n)."""
+    def pair_sums(self, pairs, p_old, model, gas, solid) -> dict:
+        """The sums over one block of rows that the test needs besides n_i: ``asym``, ``few``, with ``blend``
+        ``touches_solid`` (a wall or dummy neighbour within re_n), and with ``extrapolated`` the sums of
+        ``extrapolation_sums`` (``asym`` is then |A_i| of its vector)."""
         out = {}
         if self.blend:
             out["touches_solid"] = ops.neighbor_count(pairs, model.re_n, solid) > 0
+        if self.extrapolated:
+            out.update(extrapolation_sums(p_old, pairs, model.re_n, model.n0_n))
         if not self.gas_volume:
-            out["asym"] = ops.asymmetry(pairs, model.re_n, model.n0_n, None)
+            out["asym"] = (jnp.sqrt(jnp.sum(out["surface_normal"] ** 2, axis=1)) if self.extrapolated
+                           else ops.asymmetry(pairs, model.re_n, model.n0_n, None))
         if self.count > 0:
             out["few"] = fragment_rows(pairs, model.re_n, None, gas if self.multiphase else None,
                                        self.count * model.count_n)
