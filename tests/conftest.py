@@ -1,6 +1,6 @@
 """Test options: ``--run-slow`` also runs the tests marked ``slow``.
 
-Two tiers. The default, ``python3 -m pytest -q`` (the README's command and CI's; 23–29 minutes on 2 cores,
+Two tiers. The default, ``python3 -m pytest -q`` (the README's command and CI's; 20–29 minutes on 2 cores,
 docs/benchmarks.md): the unit tests and a coarse run of every validation case with its figures checked
 (tests/test_validation_smoke.py).
 The slow tier, ``--run-slow``: the validation cases at their own settings (tests/test_validation.py), the notebooks,
