@@ -208,12 +208,15 @@ def gradient(phi, pairs: Pairs, re: float, n0: float, form: str = "symmetric", i
         f = f * pair_scale
     gx = jnp.sum(f * pairs.dx, axis=1) / n0
     gy = jnp.sum(f * pairs.dy, axis=1) / n0
+    return apply_correction(gx, gy, None if corr is None else rows(pairs, corr))
+
+
+def apply_correction(gx, gy, corr):
+    """(2, rows): C_i (g_x, g_y)_i with ``corr`` the per-row GC matrix C (rows, 2, 2), or d (g_x, g_y)_i, the
+    uncorrected gradient, where ``corr`` is None."""
     if corr is None:
         return jnp.stack([DIM * gx, DIM * gy])
-    corr = rows(pairs, corr)
-    return jnp.stack(
-        [corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy]
-    )
+    return jnp.stack([corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy])
 
 
 def asymmetry_vector(pairs: Pairs, re: float, n0: float = 1.0, include=None):

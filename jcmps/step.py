@@ -113,7 +113,7 @@ def solve_pressure(sch: StepScheme, ctx: Context, surface, rho, kappa, source, s
     rows at their Dirichlet values (``FreeSurface.values``: 0 or p_D); p clipped at 0 where the scheme says so."""
     m = ctx.masks
     phi = sch.surface.weights(ctx.pairs, ctx.geo, surface, m, model)
-    p_d = sch.surface.values(surface, ctx, state, model, phi)
+    p_d = sch.surface.values(surface, ctx, model, phi)
     system = ppe.assemble(ctx.geo["lap_w"], ctx.pairs.j, m.member, surface, rho, kappa, source, state.p, ctx.dt,
                           sch.closed_compatibility, p_d, None if phi is None else phi / (1.0 - phi))
     # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them

@@ -80,11 +80,7 @@ def surface_pressure(normal_sum, grad_sum, l0: float, rows_mask, corr):
     ax, ay = normal_sum[:, 0], normal_sum[:, 1]
     size = jnp.sqrt(ax * ax + ay * ay)
     safe = jnp.where(size > 0, size, 1.0)
-    gx, gy = grad_sum[:, 0], grad_sum[:, 1]
-    if corr is None:
-        grad = (ops.DIM * gx, ops.DIM * gy)
-    else:
-        grad = (corr[:, 0, 0] * gx + corr[:, 0, 1] * gy, corr[:, 1, 0] * gx + corr[:, 1, 1] * gy)
+    grad = ops.apply_correction(grad_sum[:, 0], grad_sum[:, 1], corr)
     p_d = 0.5 * l0 * (ax * grad[0] + ay * grad[1]) / safe  # −(l0/2) n̂·∇p with n̂ = −A/|A|
     return jnp.where(rows_mask & (size > 0), jnp.maximum(p_d, 0.0), 0.0)
 
@@ -108,7 +104,7 @@ class FreeSurface(eqx.Module):
                    scheme.surface_count, scheme.multiphase and scheme.surface_gas_volume, scheme.multiphase,
                    scheme.surface_pressure == "extrapolated", scheme.surface_blend)
 
-    def values(self, surface, ctx, state, model, phi=None):
+    def values(self, surface, ctx, model, phi=None):
         """The Dirichlet values of the surface rows (and of the blended rows, ``phi`` > 0): p_D
         (``surface_pressure``) on fluid rows, or None (all 0)."""
         if not self.extrapolated:
