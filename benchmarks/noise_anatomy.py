@@ -82,10 +82,8 @@ def sensors(extra):
 def velocity(extra):
     sim = Simulation(load_config("dam_break", BASE + extra))
     sx, sy = sim.setup.probes[1].x, sim.setup.probes[1].y
-    done = 0.0
     for t in (0.3, 0.7, 0.9):
-        sim.run(t_end=t - done)  # run() continues from the current state for t_end more
-        done = t
+        sim.run(t_end=t)  # from the current state to t
         s, model = sim.state, sim.model
         fluid = np.asarray(s.kind) == FLUID
         nl = neighbors.build(s.pos, s.kind != INACTIVE, model.grid, model.re_max)

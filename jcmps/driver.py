@@ -224,10 +224,10 @@ class Schedule:
     t_stop: float | None = None
 
     @classmethod
-    def plan(cls, run: RunOptions, dt: float, t_end: float) -> Schedule:
-        """The schedule of a run to ``t_end`` at Δt ``dt``: snapshots fall on chunk ends, so no chunk is longer
-        than ``run.output_interval``."""
-        n_total = max(1, math.ceil(t_end / dt - 1e-9))
+    def plan(cls, run: RunOptions, dt: float, t_end: float, t_start: float = 0.0) -> Schedule:
+        """The schedule of a run from ``t_start`` to ``t_end`` at Δt ``dt``: snapshots fall on chunk ends, so no
+        chunk is longer than ``run.output_interval``."""
+        n_total = max(1, math.ceil((t_end - t_start) / dt - 1e-9))
         chunk = min(run.chunk_steps, n_total)
         if run.output_interval > 0:
             chunk = max(1, min(chunk, round(run.output_interval / dt)))

@@ -327,7 +327,9 @@ class Simulation:
 
     def run(self, out: str | Path | None = None, progress: bool | None = None, t_end: float | None = None,
             resume: bool = False) -> Result:
-        """Run to ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if given.
+        """Run from the current state to the time ``t_end`` (default ``run.t_end``), writing HDF5 to ``out`` if
+        given. A second call continues: ``run(t_end=0.1)`` then ``run(t_end=0.3)`` ends at t = 0.3 s, as one
+        ``run(t_end=0.3)`` would.
 
         With ``resume``, ``out`` is an existing run file of this configuration: the run continues from its last
         snapshot (state and neighbour capacities restored, later records cut back), so the file ends as an
@@ -335,7 +337,10 @@ class Simulation:
         """
         cfg = self.config
         t_end = cfg.run.t_end if t_end is None else t_end
-        schedule = Schedule.plan(cfg.run, self.dt, t_end)
+        t_start = 0.0 if resume else float(self.state.time)  # a resumed run counts its steps from t = 0
+        if t_end <= t_start + 0.5 * self.dt:
+            raise ConfigError(f"t_end = {t_end:g} s is not after the simulation's time t = {t_start:g} s")
+        schedule = Schedule.plan(cfg.run, self.dt, t_end, t_start)
         show = cfg.run.progress if progress is None else progress
         names = [p.name for p in self.setup.probes]
         region_names = [r.name for r in self.setup.regions]

@@ -304,3 +304,19 @@ def test_run_ends_on_the_first_step_at_or_after_t_end():
     whole = _sim("hydrostatic", "run.t_end=0.0123", f"run.chunk_steps={n_total}").run()
     np.testing.assert_allclose(res.records.probes, whole.records.probes, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(np.asarray(chunked.state.pos), np.asarray(whole.state.pos), rtol=0, atol=1e-12)
+
+
+def test_a_second_run_call_continues_to_its_t_end():
+    """run(t_end=a) then run(t_end=b) ends at b, on the same state as one run to b; a t_end already passed is an
+    error, not an empty run."""
+    twice = _sim("hydrostatic", "run.chunk_steps=5")
+    first = twice.run(t_end=0.006)
+    second = twice.run(t_end=0.0123)
+    once = _sim("hydrostatic", "run.chunk_steps=5")
+    whole = once.run(t_end=0.0123)
+    assert int(twice.state.step) == int(once.state.step) == len(whole.records.time)
+    assert len(first.records.time) + len(second.records.time) == len(whole.records.time)
+    assert 0.0123 <= second.records.time[-1] < 0.0123 + twice.dt
+    np.testing.assert_allclose(np.asarray(twice.state.pos), np.asarray(once.state.pos), rtol=0, atol=1e-12)
+    with pytest.raises(ConfigError, match="not after"):
+        twice.run(t_end=0.01)
