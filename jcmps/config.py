@@ -398,6 +398,8 @@ class Phase:
 
     ``cs = inf`` makes the phase incompressible (κ = 1/(ρ Cs²) = 0). ``gas`` phases get the gas ECS (a band of
     admissible number densities instead of n0) and are not taken for free surface when they merely expand.
+    ``gamma`` > 0 makes the phase adiabatic, p + p_atm = p_atm (ρ/ρ0)^γ (``jcmps.eos``); its ``cs`` should then be
+    the sound speed at rest, √(γ p_atm/ρ0) (``adiabatic``); 0 (the default) is the linear EOS p = ρ0 Cs² ε.
     """
 
     name: str = "water"
@@ -405,6 +407,7 @@ class Phase:
     nu: float = 1.0e-6
     cs: float = 1500.0
     gas: bool = False
+    gamma: float = 0.0
 
     def validate(self, where: str = "phase", suffix: str = "") -> None:
         """Check the values; errors name ``{where}.rho{suffix}`` etc. (``params.rho_liquid``)."""
@@ -416,6 +419,14 @@ class Phase:
             )
         if self.gas and math.isinf(self.cs):
             raise ConfigError(f"{where}.cs{suffix} of a gas must be finite (a gas is compressible), got {self.cs!r}")
+        if isinstance(self.gamma, bool) or not isinstance(self.gamma, (int, float)) or not (0.0 <= self.gamma <= 10.0):
+            raise ConfigError(f"{where}.gamma{suffix} must be 0 (linear EOS) or an adiabatic exponent in (0, 10],"
+                              f" got {self.gamma!r}")
+
+    @staticmethod
+    def adiabatic_sound_speed(rho: float, gamma: float, p_atm: float) -> float:
+        """c = √(γ p_atm/ρ0): the sound speed at rest of an adiabatic phase."""
+        return math.sqrt(gamma * p_atm / rho)
 
 
 WATER = Phase("water", 1000.0, 1.0e-6, 1500.0)

@@ -83,6 +83,7 @@ class ParameterSpec:
 PARAMETERS: dict[str, ParameterSpec] = {
     "cs_liquid": ParameterSpec("cs_liquid", "m/s", "sound speed of the liquid phase (the first non-gas phase)"),
     "cs_gas": ParameterSpec("cs_gas", "m/s", "sound speed of the gas phase (the first gas phase)"),
+    "gamma_gas": ParameterSpec("gamma_gas", "-", "adiabatic exponent of the gas (a scene with params.gamma_gas > 0)"),
     "nu_liquid": ParameterSpec("nu_liquid", "m^2/s", "kinematic viscosity of the liquid phase"),
     "nu_gas": ParameterSpec("nu_gas", "m^2/s", "kinematic viscosity of the gas phase"),
     "rho_liquid": ParameterSpec("rho_liquid", "kg/m^3", "reference density of the liquid phase"),
@@ -151,6 +152,9 @@ class Rollout:
         self._speed_ref = float(speed.max()) if speed.size else 0.0
         if "initial_speed" in self.params and self._speed_ref == 0.0:
             raise ConfigError(f"parameter 'initial_speed': scene {sim.config.scene!r} starts at rest")
+        if "gamma_gas" in self.params and not sim.model.adiabatic:
+            raise ConfigError("parameter 'gamma_gas': the scene's gas follows the linear EOS; set params.gamma_gas > 0"
+                              " (e.g. 1.4) for the adiabatic one")
         self._index = {}
         for p in self.params:
             if p.endswith("_liquid"):
@@ -168,6 +172,8 @@ class Rollout:
             k = self._index.get(p)
             if p.startswith("cs_"):
                 out[p] = float(ph.cs[k])
+            elif p == "gamma_gas":
+                out[p] = float(ph.gamma[k])
             elif p.startswith("nu_"):
                 out[p] = float(ph.nu[k])
             elif p.startswith("rho_"):
@@ -185,7 +191,7 @@ class Rollout:
     def initial(self, values: dict[str, Any]) -> tuple[State, Physics]:
         """The initial state and physics with ``values`` written in (traced)."""
         ph, state = self.sim.physics, self.sim.state
-        cs, nu, rho, bounds, g = ph.cs, ph.nu, ph.rho, ph.ecs_bounds, ph.gravity
+        cs, nu, rho, bounds, g, gamma = ph.cs, ph.nu, ph.rho, ph.ecs_bounds, ph.gravity, ph.gamma
         for p, v in values.items():
             if p not in self.params:
                 raise ConfigError(f"value given for {p!r}, which is not a parameter of this rollout {self.params}")
@@ -193,6 +199,8 @@ class Rollout:
             k = self._index.get(p)
             if p.startswith("cs_"):
                 cs = cs.at[k].set(v)
+            elif p == "gamma_gas":
+                gamma = gamma.at[k].set(v)
             elif p.startswith("nu_"):
                 nu = nu.at[k].set(v)
             elif p.startswith("rho_"):
@@ -206,7 +214,7 @@ class Rollout:
                 g = g0 * (v / jnp.linalg.norm(g0))
             elif p == "initial_speed":
                 state = state._replace(vel=state.vel * (v / self._speed_ref))
-        return state, ph._replace(cs=cs, nu=nu, rho=rho, ecs_bounds=bounds, gravity=g)
+        return state, ph._replace(cs=cs, nu=nu, rho=rho, ecs_bounds=bounds, gravity=g, gamma=gamma)
 
     # ------------------------------------------------------------------------------------------------------------
     def __call__(self, values: dict[str, Any]) -> Outputs:

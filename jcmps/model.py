@@ -30,6 +30,7 @@ class Model:
     gas_phases: tuple[int, ...] = ()
     bodies: tuple[BodyMotion, ...] = ()
     stepping: TimeStepping = TimeStepping()
+    adiabatic: bool = False  # a phase follows the adiabatic EOS (``jcmps.eos``; Physics.gamma, Physics.p_atm)
     # Derived lattice constants (filled in __post_init__).
     n0_n: float = field(init=False)
     n0_ppe: float = field(init=False)

@@ -9,8 +9,9 @@ All of them are compiled only when ``Scheme.multiphase`` is on; a single-phase s
   neighbourhood's densities. Mass and ρ0 of each particle are unchanged; ρ̃ enters the variable-density Laplacian
   weight 2/(ρ̃_i + ρ̃_j) and the pressure acceleration −∇p/ρ̃_i.
 * **Gas ECS** ([paper: idea; recon: form]): the admissible number density of a gas particle is the band
-  n_min,i = n0 (1 + κ_i p̂_min,i)(1 − δ_min), n_max,i = n0 (1 + κ_i p̂_max,i)(1 + δ_max), with p̂_min/max the
-  smallest/largest p^k over i and its neighbours and κ = 1/(ρ0 Cs²). ECS acts only outside the band, against the
+  n_min,i = n0 (1 + ε_i(p̂_min,i))(1 − δ_min), n_max,i = n0 (1 + ε_i(p̂_max,i))(1 + δ_max), with p̂_min/max the
+  smallest/largest p^k over i and its neighbours and ε(p) the EOS strain (κ p, κ = 1/(ρ0 Cs²), for the linear
+  EOS; ``jcmps.eos`` for the adiabatic one). ECS acts only outside the band, against the
   violated edge (``jcmps.ppe.ecs`` with n_ref = that edge), so it is continuous in δ_min, δ_max and in Cs.
 * **Particle shifting** (Fickian, after Lind et al. 2012, J. Comput. Phys. 231): δr_i = −α l0² ⟨∇C⟩_i with the
   concentration C = n/n0 and ⟨∇C⟩_i = (d/n0) Σ_j r_ij w_ij / r² over every particle (fluid of either phase, wall,
@@ -88,16 +89,17 @@ def wall_density(pairs: ops.Pairs, rho0, fluid, re: float, default):
     return jnp.where(total > 0, jnp.sum(w * rho0[pairs.j], 1) / jnp.where(total > 0, total, 1.0), default)
 
 
-def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, kappa, n0: float, bounds, scale=1.0):
+def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, strain, n0: float, bounds, scale=1.0):
     """The band edge a gas particle's number density is compensated towards (n itself inside the band).
 
-    With the HS normalisation s, a volumetric strain κp corresponds to n = n0 (1 + κ p / s).
+    ``strain(p)`` is each row's EOS strain ε(p) (``jcmps.eos.strain``: κ p for the linear EOS); with the HS
+    normalisation s, a volumetric strain ε corresponds to n = n0 (1 + ε / s).
     """
     m = ops.within(pairs, re, member)
     p_min = jnp.minimum(p_old, jnp.min(jnp.where(m, p_old[pairs.j], jnp.inf), 1))
     p_max = jnp.maximum(p_old, jnp.max(jnp.where(m, p_old[pairs.j], -jnp.inf), 1))
-    n_min = n0 * (1.0 + kappa * p_min / scale) * (1.0 - bounds[0])
-    n_max = n0 * (1.0 + kappa * p_max / scale) * (1.0 + bounds[1])
+    n_min = n0 * (1.0 + strain(p_min) / scale) * (1.0 - bounds[0])
+    n_max = n0 * (1.0 + strain(p_max) / scale) * (1.0 + bounds[1])
     return jnp.where(n > n_max, n_max, jnp.where(n < n_min, n_min, n))
 
 

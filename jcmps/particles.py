@@ -62,7 +62,10 @@ class Physics(NamedTuple):
         gravity: (2,) [m/s²].
         dt: () time step [s].
         ecs_bounds: (2,) relative widening (δ_min, δ_max) of the gas ECS band
-            [n0(1 + p_min κ)(1 − δ_min), n0(1 + p_max κ)(1 + δ_max)]; (0, 0) is the EOS band itself.
+            [n0(1 + ε(p_min))(1 − δ_min), n0(1 + ε(p_max))(1 + δ_max)]; (0, 0) is the EOS band itself.
+        gamma: (n_phases,) adiabatic exponents γ (0: the phase's EOS is linear; ``jcmps.eos``), or None when no
+            phase is adiabatic.
+        p_atm: () ambient pressure of the adiabatic EOS [Pa], or None.
     """
 
     rho: jax.Array
@@ -71,6 +74,8 @@ class Physics(NamedTuple):
     gravity: jax.Array
     dt: jax.Array
     ecs_bounds: jax.Array
+    gamma: jax.Array | None = None
+    p_atm: jax.Array | None = None
 
 
 def nearest_wall(pos: np.ndarray, kind: np.ndarray, body: np.ndarray | None = None, block: int = 2048) -> np.ndarray:

@@ -40,7 +40,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import data, validate
+from . import data, eos, validate
 from .config import ConfigError
 from .scenes.tanks import KO_L
 from .simulation import Simulation, SimulationError, load_config
@@ -274,10 +274,13 @@ class StabilityCase:
 
 
 def cushion_bound(sim: Simulation) -> tuple[float, str]:
-    """Piston: the liquid's kinetic energy ½ ρ_l h V² stored in a uniformly compressed linear-EOS gas layer gives
-    the pressure amplitude p_c = V c_g √(ρ_g ρ_l h / e0) (= ρ_g c_g² V/(ω e0))."""
+    """Piston: the pressure at which the gas layer, uniformly compressed, has stored the liquid's kinetic energy
+    ½ ρ_l h V², with the solver's own gas EOS (``jcmps.eos.no_escape_bound``: linear or adiabatic). At small V it is
+    the small-strain amplitude V c_g √(ρ_g ρ_l h / e0)."""
     p = sim.config.params
-    return p.v0 * p.cs_gas * math.sqrt(p.rho_gas * p.rho_liquid * p.liquid_height / p.gas_thickness), "cushion"
+    gamma, stiffness = validate.gas_eos_of(p)
+    _, p_max = eos.no_escape_bound(p.rho_liquid * p.liquid_height, p.v0, p.gas_thickness, gamma, stiffness)
+    return p_max, "cushion (no escape, own EOS)"
 
 
 def acoustic_bound(sim: Simulation) -> tuple[float, str]:

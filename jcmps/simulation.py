@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import neighbors, xdmf
+from . import eos, neighbors, xdmf
 from .version import __version__
 from .config import ConfigError, RunOptions, Scheme, SolverOptions, as_table, from_table
 from .io import Writer, last_snapshot
@@ -270,8 +270,9 @@ class Simulation:
         gas_phases = tuple(k for k, ph in enumerate(s.phases) if ph.gas)
         if gas_phases and not config.scheme.multiphase:
             raise ConfigError("the scene has a gas phase: it needs scheme.multiphase = true")
+        adiabatic = any(ph.gamma > 0 for ph in s.phases)
         self.model = Model(config.scheme, config.solver, grid, s.l0, s.probes, s.regions, len(s.phases), gas_phases,
-                           tuple(s.bodies), config.run.time_stepping)
+                           tuple(s.bodies), config.run.time_stepping, adiabatic)
         outside = ~np.asarray(neighbors.inside(jnp.asarray(s.pos), grid))
         if outside.any():
             raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
@@ -285,6 +286,8 @@ class Simulation:
             gravity=jnp.array(s.gravity, dtype=float),
             dt=jnp.asarray(self.dt),
             ecs_bounds=jnp.asarray(s.ecs_bounds, dtype=float),
+            gamma=jnp.array([float(ph.gamma) for ph in s.phases]) if adiabatic else None,
+            p_atm=jnp.asarray(float(getattr(config.params, "p_atm", eos.P_ATM))) if adiabatic else None,
         )
 
     def _time_step(self) -> float:

@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import neighbors, operators as ops, ppe
+from . import eos, neighbors, operators as ops, ppe
 from .bodies import body_peaks, move_bodies
 from .model import Model, StepRecord
 from .multiphase import particle_area, phase_areas
@@ -146,7 +146,8 @@ def step(state: State, phys: Physics, model: Model, dt: jax.Array | float, upto:
         return done
     vel_star = jnp.where(m.fluid, vel_pred + dt * phys.nu[phase] * geo["lap_u"].T, vel_pred)       # viscosity
     rho0 = phys.rho[phase]
-    ctx = Context(m, dt, pos_star, nl, pairs, geo, vel_star, 1.0 / (rho0 * phys.cs[phase] ** 2))
+    kappa0 = eos.compressibility(1.0 / (rho0 * phys.cs[phase] ** 2), state.p, phase, phys, model.adiabatic)
+    ctx = Context(m, dt, pos_star, nl, pairs, geo, vel_star, kappa0)
     if reached("viscosity", vel_star=vel_star):
         return done
     rho, kappa = sch.density(pairs, rho0, ctx.kappa0, m, model)                                      # density

@@ -72,7 +72,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import data, plotting
+from . import data, eos, plotting
+from .scenes.multiphase import gas_sound_speed
 from .signals import moving_average
 from .config import ConfigError
 from .simulation import Simulation, SimulationError, load_config
@@ -288,7 +289,7 @@ def gas_column(overrides=None, out_dir: Path | None = None, tolerance: float = 0
     res = sim.run()
     prm = sim.config.params
     t, p = res.probe("gas_mid")
-    transit = prm.gas_thickness / prm.cs_gas
+    transit = prm.gas_thickness / gas_sound_speed(prm)
     # the front passes the mid-height probe at 0.5 transit; the reflection from the bottom returns at 1.5
     window = (t >= 0.65 * transit) & (t <= 1.25 * transit)
     jump = float(np.median(p[window]))
@@ -416,7 +417,7 @@ def pocket_eos(res, prm) -> dict[str, Any]:
     _, area = res.region_area("pocket")
     _, count = res.region_count("pocket")
     k = int(np.argmax(p_pocket))
-    p_eos = prm.rho_gas * prm.cs_gas**2 * (count[k] * prm.l0**2 / area[k] - 1.0)
+    p_eos = eos.layer_pressure(count[k] * prm.l0**2 / area[k], *gas_eos_of(prm))
 
     def off_eos(p):
         return float(abs(p / p_eos - 1)) if p_eos else float("inf")
@@ -635,12 +636,14 @@ def wedge_wagner(overrides=None, out_dir: Path | None = None, tolerance: float =
 PLATE_SPEEDS = (2.0, 3.0, 4.0)
 
 
-def cushion_bound(mass: float, speed: float, gap: float, width: float, p_atm: float, gamma: float = 1.4,
+def cushion_bound(mass: float, speed: float, gap: float, width: float, stiffness: float, gamma: float = 1.4,
                   gravity: float = 9.81) -> tuple[float, float]:
-    """(h_min, p_max) when no air escapes: ½ M V0² + M g (h0 − h) = B ∫_h^h0 p_atm((h0/s)^γ − 1) ds at h = h_min,
-    p_max = p_atm((h0/h_min)^γ − 1) (METHOD.md section 6), solved by bisection in log h."""
-    def work(h):  # B ∫_h^h0 p_atm ((h0/s)^γ − 1) ds
-        return width * p_atm * (gap**gamma * (h ** (1 - gamma) - gap ** (1 - gamma)) / (gamma - 1) - (gap - h))
+    """(h_min, p_max) when no air escapes: ½ M V0² + M g (h0 − h) = B E(h0/h) at h = h_min, E the energy the gas
+    layer stores (``jcmps.eos.layer_energy``: the adiabat p_atm((h0/h)^γ − 1) with ``stiffness`` = p_atm, or with
+    γ = 0 the solver's linear EOS ρ_g c² (h0/h − 1) with ``stiffness`` = ρ_g c²), p_max its pressure at h_min
+    (METHOD.md section 6), solved by bisection in log h."""
+    def work(h):
+        return width * eos.layer_energy(gap / h, gap, gamma, stiffness)
 
     def excess(h):
         return work(h) - (0.5 * mass * speed**2 + mass * gravity * (gap - h))
@@ -650,7 +653,14 @@ def cushion_bound(mass: float, speed: float, gap: float, width: float, p_atm: fl
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if excess(mid) > 0 else (lo, mid)
     h_min = math.sqrt(lo * hi)
-    return h_min, p_atm * ((gap / h_min) ** gamma - 1)
+    return h_min, eos.layer_pressure(gap / h_min, gamma, stiffness)
+
+
+def gas_eos_of(prm) -> tuple[float, float]:
+    """(γ, stiffness) of a liquid–gas scene's gas for ``jcmps.eos``: (γ, p_atm) adiabatic, (0, ρ_g c_g²) linear."""
+    if getattr(prm, "gamma_gas", 0.0) > 0:
+        return prm.gamma_gas, prm.p_atm
+    return 0.0, prm.rho_gas * prm.cs_gas**2
 
 
 def plate_run(air: bool, speed: float, overrides):
@@ -680,8 +690,8 @@ def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float 
                "stopped": stop, "steps": len(res.records.time), "momentum_balance_error": balance,
                "wall_s": round(res.wall_s, 2), "n_particles": sim.n_particles}
         if air:
-            p_atm = prm.rho_gas * prm.cs_gas**2 / 1.4
-            h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, p_atm, 1.4, prm.gravity)
+            gamma, stiffness = gas_eos_of(prm)  # the bound of the solver's own gas EOS
+            h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, stiffness, gamma, prm.gravity)
             # the cushion's own pressure: the mean over the gas particles under the plate
             _, p_cushion = res.probe("cushion")
             cushion = float(np.max(p_cushion)) if len(p_cushion) else float("nan")

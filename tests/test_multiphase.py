@@ -50,7 +50,8 @@ def test_gas_ecs_band_is_inactive_inside_and_continuous_at_the_edges():
     bounds = jnp.array([0.01, 0.02])
     for n_val, expect in ((n_th, n_th), (n_th * 1.005, n_th * 1.005), (n_th * 1.05, n_th * 1.02),
                           (n_th * 0.95, n_th * 0.99)):
-        ref = mp.ecs_band_reference(jnp.full(pos.shape[1], n_val), p_old, pairs, 2.1, member, kappa, n0, bounds)
+        ref = mp.ecs_band_reference(jnp.full(pos.shape[1], n_val), p_old, pairs, 2.1, member, lambda p: kappa * p, n0,
+                                     bounds)
         assert float(ref[0]) == pytest.approx(float(expect), rel=1e-12)
 
 
@@ -267,7 +268,8 @@ def test_gas_band_from_gas_or_own_pressure_ignores_the_liquid_beside_it():
     n_eos = n0 * (1 + kappa_g * 1000.0 / s)
     n = jnp.full(pos.shape[1], 1.05 * n_eos)
     bounds = jnp.array([0.0, 0.0])
-    ref = {rule: float(mp.ecs_band_reference(n, p_old, pairs, 2.1, mp.band_members(rule, member, gas), kappa, n0,
+    ref = {rule: float(mp.ecs_band_reference(n, p_old, pairs, 2.1, mp.band_members(rule, member, gas),
+                                             lambda p: kappa * p, n0,
                                              bounds, s)[i])
            for rule in ("member", "gas", "self")}
     # with the liquid's pressure in the band, n_max = n0 (1 + κ_g p_l / s) ≫ n: no compensation at all

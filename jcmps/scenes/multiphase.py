@@ -42,9 +42,23 @@ def ecs_bounds_of(p) -> tuple[float, float]:
     return (p.ecs_band_min, p.ecs_band_max)
 
 
+def gas_sound_speed(p) -> float:
+    """The gas's sound speed at rest: ``cs_gas`` (linear EOS) or √(γ p_atm/ρ_gas) (``gamma_gas`` > 0)."""
+    if p.gamma_gas > 0:
+        if not p.p_atm > 0:
+            raise ConfigError(f"params.p_atm must be a positive ambient pressure [Pa], got {p.p_atm!r}")
+        return Phase.adiabatic_sound_speed(p.rho_gas, p.gamma_gas, p.p_atm)
+    return p.cs_gas
+
+
+def gas_bulk_modulus(p) -> float:
+    """ρ_g c_g² at rest (γ p_atm for the adiabatic gas)."""
+    return p.rho_gas * gas_sound_speed(p) ** 2
+
+
 def liquid_gas_phases(p) -> tuple[Phase, ...]:
     liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
-    gas = Phase("gas", p.rho_gas, p.nu_gas, p.cs_gas, gas=True)
+    gas = Phase("gas", p.rho_gas, p.nu_gas, gas_sound_speed(p), gas=True, gamma=p.gamma_gas)
     liquid.validate("params", "_liquid")
     gas.validate("params", "_gas")
     return liquid, gas
@@ -73,7 +87,10 @@ class LiquidGasParams:
     cs_liquid: float = param(1500.0, "liquid sound speed [m/s] (inf: incompressible)", infinite_ok=True)
     rho_gas: float = param(1.2, "gas density [kg/m^3]")
     nu_gas: float = param(1.5e-5, "gas kinematic viscosity [m^2/s]")
-    cs_gas: float = param(340.0, "gas sound speed [m/s]")
+    cs_gas: float = param(340.0, "gas sound speed [m/s] of the linear EOS p = c^2 (rho - rho0)")
+    gamma_gas: float = param(0.0, "adiabatic exponent of the gas: 0 for the linear EOS, else p + p_atm = "
+                                  "p_atm (rho/rho0)^gamma with c = sqrt(gamma p_atm / rho_gas) (cs_gas unused)")
+    p_atm: float = param(101325.0, "ambient pressure of the adiabatic gas [Pa]")
     ecs_band_min: float = param(0.0, "gas ECS band widening below n0 (1 + kappa p_min) [-]")
     ecs_band_max: float = param(0.0, "gas ECS band widening above n0 (1 + kappa p_max) [-]")
 
@@ -90,8 +107,8 @@ class PistonParams(LiquidGasParams):
 
 
 def piston_omega(p: PistonParams) -> float:
-    """ω = √(ρ_g Cs_g² / (ρ_l h e0))."""
-    return math.sqrt(p.rho_gas * p.cs_gas**2 / (p.rho_liquid * p.liquid_height * p.gas_thickness))
+    """ω = √(ρ_g Cs_g² / (ρ_l h e0)) (linear EOS) = √(γ p_atm / (ρ_l h e0)) (adiabatic, ρ_g c² = γ p_atm)."""
+    return math.sqrt(gas_bulk_modulus(p) / (p.rho_liquid * p.liquid_height * p.gas_thickness))
 
 
 def build_piston(p: PistonParams) -> SceneSetup:
@@ -119,7 +136,7 @@ def build_piston(p: PistonParams) -> SceneSetup:
         lower=lower, upper=upper,
         u_ref=max(abs(p.v0), 1e-3), gravity=(0.0, -p.gravity), dt_max=period / p.steps_per_period,
         ecs_bounds=ecs_bounds_of(p),
-        scales={"omega": omega, "period": period, "jump": p.rho_gas * p.cs_gas * p.v0},
+        scales={"omega": omega, "period": period, "jump": p.rho_gas * gas_sound_speed(p) * p.v0},
     )
 
 
@@ -247,7 +264,7 @@ def build_liquid_impact(p: LiquidImpactParams) -> SceneSetup:
         probes=probes, regions=regions, lower=lower, upper=upper, u_ref=p.speed, gravity=(0.0, -p.gravity),
         dt_max=dt, ecs_bounds=ecs_bounds_of(p),
         scales={"acoustic": p.rho_liquid * p.cs_liquid * p.speed, "impact_time": p.gap / p.speed,
-                "gas_bulk": p.rho_gas * p.cs_gas**2},
+                "gas_bulk": gas_bulk_modulus(p)},
     )
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from .. import multiphase as mp, operators as ops, ppe
+from .. import eos, multiphase as mp, operators as ops, ppe
 
 
 class StandardSource(eqx.Module):
@@ -62,8 +62,11 @@ class HSSource(eqx.Module):
             n_src = n_ppe
         n_ref = None
         if self.gas_band is not None:
+            def strain(p):  # each row's EOS strain at the pressures p (rows)
+                return eos.strain(p, ctx.kappa0, state.phase, phys, model.adiabatic)
+
             band = mp.ecs_band_reference(n_ppe, state.p, pairs, model.re_n,
-                                         mp.band_members(self.gas_band, m.member, m.gas), ctx.kappa0, model.n0_ppe,
+                                         mp.band_members(self.gas_band, m.member, m.gas), strain, model.n0_ppe,
                                          phys.ecs_bounds, model.hs_scale)
             n_ref = jnp.where(m.gas, band, model.n0_ppe)
         source = ppe.source_hs(dndt_star, n_src, dndt_now, model.n0_ppe, dt, self.ecs, n_ref, model.hs_scale)
