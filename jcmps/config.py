@@ -250,10 +250,12 @@ class SolverOptions:
         max_iters: iteration cap per solve.
         warm_start: start from the previous step's pressure.
         stop_on_failure: stop the run when a solve does not reach ``tol`` (otherwise it is reported).
-        max_n_ratio: the run stops (a blow-up) when a fluid particle's number density exceeds this many n0
+        max_n_ratio: the run stops (a blow-up) when a fluid particle's number density exceeds this many n_ref
             (particles piled onto each other; measured peaks in dam breaks: 1.42 n0, 1.72 n0 with classic MPS).
+            n_ref is n0, or for a gas particle its EOS number density at its pressure, n0 (1 + ε(p)/s)
+            (``jcmps.step.reference_density_ratio``): a gas squeezed by its pressure is not piled up.
         min_n_ratio: ... or when a fluid particle off the free surface, with neighbours, falls below this many
-            n0 (a gas expanded far past what a gauge pressure above −p_atm allows under a linear EOS).
+            n_ref (a gas expanded far past what its pressure allows).
         preconditioner: CG preconditioner (``jcmps.ppe.preconditioner``): ``"none"``; ``"jacobi"`` (the identity:
             the scaled operator has a unit diagonal); ``"chebyshev"`` (a polynomial in the operator);
             ``"multigrid"`` (one V-cycle of an aggregation multigrid on the neighbour cell grid); ``"auto"``

@@ -198,10 +198,11 @@ def first_blowup(rec: StepRecord, solver: SolverOptions, speed_limit: float, bef
                    f"step (limit {float(np.broadcast_to(step_limit, bad.shape)[k]):.3g} m/s): blow-up")
     if cause == "dense":
         return k, (f"fluid {who(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
-                   f"n0, above solver.max_n_ratio = {solver.max_n_ratio:g} (particles piled up): blow-up")
+                   f"n_ref (n0; for a gas, its EOS density), above solver.max_n_ratio = {solver.max_n_ratio:g} "
+                   f"(particles piled up): blow-up")
     if cause == "sparse":
         return k, (f"fluid {who(rec.n_min_particle[k])} has number density n = "
-                   f"{float(rec.n_ratio_min[k]):.3g} n0 off the free surface, below solver.min_n_ratio = "
+                   f"{float(rec.n_ratio_min[k]):.3g} n_ref off the free surface, below solver.min_n_ratio = "
                    f"{solver.min_n_ratio:g}: blow-up")
     return k, (f"the PPE did not converge (relative residual {float(rec.residual[k]):.3g} after "
                f"{int(rec.cg_iters[k])} iterations, tolerance {solver.tol:g})")

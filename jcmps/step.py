@@ -238,9 +238,19 @@ def record(state: State, new: State, sol: ppe.PPESolution, ctx: Context, surface
         body_vel=new.body_vel,
         body_peak=body_peaks(p, state, len(model.bodies)),
         p_max=jnp.max(jnp.where(m.member, p, -jnp.inf)),
-        **blowup_diagnostics(n_small / model.n0_n, m.fluid, surface, p, pos_new, vel_new),
+        **blowup_diagnostics(n_small / (model.n0_n * reference_density_ratio(p, ctx, state, phys, model)), m.fluid,
+                             surface, p, pos_new, vel_new),
         dt_ratio=ctx.dt / phys.dt,
     )
+
+
+def reference_density_ratio(p, ctx: Context, state: State, phys: Physics, model: Model):
+    """n_ref/n0 of each particle for the pile-up and void checks: 1, or for a gas particle its EOS number density
+    at its new pressure, 1 + ε(p)/s (a gas squeezed to a third of its volume is not piled up)."""
+    if not model.scheme.multiphase:
+        return 1.0
+    eps = eos.strain(p, ctx.kappa0, state.phase, phys, model.adiabatic)
+    return jnp.where(ctx.masks.gas, jnp.maximum(1.0 + eps / model.hs_scale, 0.05), 1.0)
 
 
 def blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.Array]:

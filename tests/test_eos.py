@@ -94,3 +94,24 @@ def test_gamma_needs_an_adiabatic_scene():
         Rollout(sim, 5, ["gamma_gas"])
     with pytest.raises(ConfigError, match="gamma"):
         Simulation(load_config("piston", ["l0=0.01", "gamma_gas=-1"]))
+
+
+
+@pytest.mark.parametrize("over", [[], ["gamma_gas=1.4"]])
+def test_the_pile_up_check_reads_a_gas_against_its_eos_density(over):
+    """n_ref/n0 = 1 + ε(p)/s on gas particles (a gas squeezed by its pressure is not piled up), 1 elsewhere."""
+    from types import SimpleNamespace
+
+    from jcmps.step import particle_masks, reference_density_ratio
+
+    sim = Simulation(load_config("piston", ["l0=0.01", "run.progress=false", *over]))
+    s, model, phys = sim.state, sim.model, sim.physics
+    m = particle_masks(s, model)
+    kappa_lin = 1.0 / (phys.rho[s.phase] * phys.cs[s.phase] ** 2)
+    p = jnp.full(s.p.shape, 5e4)
+    kappa0 = eos.compressibility(kappa_lin, p, s.phase, phys, model.adiabatic)
+    ratio = np.asarray(reference_density_ratio(p, SimpleNamespace(masks=m, kappa0=kappa0), s, phys, model))
+    gas = np.asarray(m.gas)
+    eps = (1 + 5e4 / P_ATM) ** (1 / GAMMA) - 1 if over else 5e4 / (1.2 * 340.0**2)
+    np.testing.assert_allclose(ratio[gas], 1 + eps / model.hs_scale, rtol=1e-12)
+    assert np.all(ratio[~gas] == 1.0) and 1 + eps / model.hs_scale > 1.3

@@ -243,8 +243,8 @@ def test_piled_up_particles_stop_the_run_naming_particle_and_density(tmp_path):
     sim, i, j = _planted(lambda s, i, j: s._replace(pos=s.pos.at[:, i].set(s.pos[:, j] + 0.001)))
     out = tmp_path / "pile.h5"
     with pytest.raises(jcmps.SimulationError,
-                       match=rf"^step 1: fluid particle ({i}|{j}) \(water\) has number density n = [\d.]+ n0, above "
-                             r"solver.max_n_ratio = 2.5") as err:
+                       match=rf"^step 1: fluid particle ({i}|{j}) \(water\) has number density n = [\d.]+ n_ref "
+                             r"\(n0; .*\), above solver.max_n_ratio = 2.5") as err:
         sim.run(out=out)
     # n_i = w(r_ij) + (j's lattice neighbourhood less i's vacated site), r_ij = 1 mm * sqrt(2) = 0.0707 l0,
     # w(r) = re/r - 1 with re = 2.1 l0, n0 = 6.5397 (to rounding and the first step's motion)
