@@ -17,8 +17,8 @@ from jcmps.config import ConfigError
 ROOT = Path(__file__).resolve().parents[1]
 
 # 5 members of a 287-particle piston (padded to 6 on 2 devices): two sound speeds and speeds, a member known to
-# blow up (3 m/s onto the 5 cm gas layer piles gas particles up at step 22), a shorter run (12 of 24 steps) and one
-# with half the time step (48 steps): different step counts in one program
+# blow up (10 m/s onto the 5 cm gas layer at the base Δt: a liquid particle at 430 m/s at step 7), a shorter run
+# (12 of 24 steps) and one with half the time step (48 steps): different step counts in one program
 PISTON_RUN = """
 scene = "piston"
 [params]
@@ -32,7 +32,7 @@ SWEEP = PISTON_RUN + """[sweep]
 list = [
   { initial_speed = 0.05, cs_gas = 340.0 },
   { initial_speed = 0.02, cs_gas = 200.0 },
-  { initial_speed = 3.0 },
+  { initial_speed = 10.0 },
   { initial_speed = 0.05, "run.t_end" = 0.0022 },
   { "params.steps_per_period" = 400.0 },
 ]
@@ -122,8 +122,8 @@ def sharded(tmp_path_factory):
 def test_sharded_batch_equals_member_by_member_runs(sharded):
     res, _ = sharded
     assert res["rc"] == 0 and res["devices"] == 2 and res["summary"]["devices"] == 2
-    # one program for the batch; the unstable member (initial_speed 3) piles particles up to 2.5 n0 before it
-    # fails, 54 neighbours against the default list width of 37, so the batch may grow the list once (recompile)
+    # one program for the batch; the unstable member (initial_speed 10) crowds particles before it fails, 54
+    # neighbours against the default list width of 37, so the batch may grow the list once (recompile)
     assert res["summary"]["groups"] == 1 and res["summary"]["compilations"] <= 2
     for m in res["members"]:
         assert m["steps"] == m["ref_steps"], m
@@ -133,28 +133,29 @@ def test_sharded_batch_equals_member_by_member_runs(sharded):
 
 
 def test_unstable_member_fails_alone_with_its_cause(tmp_path):
-    """Two members in one program on this process's device: the one that blows up (3 m/s onto the gas layer piles
-    gas particles up at step 22) fails at the step and with the cause it has when run alone, frozen at its last
-    good state; the other completes (the five-member sweep on two devices, against each member run alone, is the
-    slow tier's, below)."""
+    """Two members in one program on this process's device: the one that blows up (10 m/s onto the gas layer at
+    the base Δt: a liquid particle at 430 m/s at step 7) fails at the step and with the cause it has when run alone,
+    frozen at its last good state; the other completes (the five-member sweep on two devices, against each member
+    run alone, is the slow tier's, below). At 3 m/s the gas used to pile up at step 22; since the pile-up check
+    reads a gas against its EOS density that member completes."""
     path = tmp_path / "sweep.toml"
-    path.write_text(PISTON_RUN + "[sweep]\nlist = [{ initial_speed = 0.05, cs_gas = 340.0 }, { initial_speed = 3.0 }]\n")
+    path.write_text(PISTON_RUN + "[sweep]\nlist = [{ initial_speed = 0.05, cs_gas = 340.0 }, { initial_speed = 10.0 }]\n")
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "batch")]) == 0
     index = json.loads((tmp_path / "batch" / "sweep.json").read_text())
     members = index["members_table"]
     assert [m["status"] for m in members] == ["complete", "failed"]
     assert index["failed"] == 1 and index["complete"] == 1 and index["groups"] == 1
     bad = members[1]
-    # the step and cause of the member run alone (step 22, the number density: the slow tier's sharded sweep
-    # compares with that run itself)
-    assert bad["message"].startswith("step 22: ") and "number density" in bad["message"] and bad["steps"] == 21
+    # the step and cause of the member run alone (step 7, the speed: the slow tier's sharded sweep compares with
+    # that run itself)
+    assert bad["message"].startswith("step 7: ") and "moves at" in bad["message"] and bad["steps"] == 6
     import h5py
 
     with h5py.File(tmp_path / "batch" / bad["file"], "r") as f:
         assert f.attrs["status"] == "failed" and f.attrs["message"] == bad["message"]
-        assert f.attrs["sweep.initial_speed"] == 3.0
+        assert f.attrs["sweep.initial_speed"] == 10.0
         assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
-        assert f["solver/time"].shape[0] == 21
+        assert f["solver/time"].shape[0] == 6
 
 
 @pytest.mark.slow
@@ -167,17 +168,17 @@ def test_unstable_member_of_the_sharded_sweep_fails_alone_with_its_cause(sharded
     # the same step and cause as the member run alone; the particle named may be its mirror image (the piston is
     # symmetric, and the two hold the same n to 1e-14)
     strip = lambda s: re.sub(r"particle \d+", "particle #", s)  # noqa: E731
-    assert bad["message"].startswith("step 22: ") and strip(bad["message"]) == strip(bad["ref_message"])
-    assert "number density" in bad["message"] and bad["steps"] == 21
+    assert bad["message"].startswith("step 7: ") and strip(bad["message"]) == strip(bad["ref_message"])
+    assert "moves at" in bad["message"] and bad["steps"] == 6
     index = json.loads((d / "batch" / "sweep.json").read_text())
     assert index["failed"] == 1 and index["complete"] == 4
     import h5py
 
     with h5py.File(d / "batch" / bad["file"], "r") as f:
         assert f.attrs["status"] == "failed" and f.attrs["message"] == bad["message"]
-        assert f.attrs["sweep.initial_speed"] == 3.0
+        assert f.attrs["sweep.initial_speed"] == 10.0
         assert np.all(np.isfinite(f["snapshots/p"][()]))  # frozen at its last good state: no NaN written
-        assert f["solver/time"].shape[0] == 21
+        assert f["solver/time"].shape[0] == 6
 
 
 @pytest.mark.slow
