@@ -22,16 +22,13 @@ the series (hours on 2 cores) can be run in several sittings; ``--cases`` picks 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
+from resumable import emit, finished
 
 from jcmps import validate
-from jcmps.driver import SimulationError
 from jcmps.simulation import Simulation, load_config
 
 
@@ -56,14 +53,8 @@ def _plate(l0: float, air: bool, speed: float) -> Callable[[list[str]], dict[str
         out = {"n_particles": sim.n_particles, "peak_pa": peak, "stopped": stop, "steps": len(res.records.time),
                "momentum_balance_error": balance, "outcome": "completed" if stop is None else "stopped"}
         if air:
-            prm = sim.config.params
-            gamma, stiffness = validate.gas_eos_of(prm)
-            h_min, bound = validate.cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, stiffness, gamma,
-                                                  prm.gravity)
-            _, p_cushion = res.probe("cushion")
-            cushion = float(np.max(p_cushion)) if len(p_cushion) else math.nan
-            out.update(cushion_peak_pa=cushion, cushion_bound_pa=bound, cushion_ratio_to_bound=cushion / bound,
-                       cushion_bound_h_min_m=h_min)
+            cushion = validate.plate_cushion_figures(sim, res, speed)
+            out.update(cushion, cushion_ratio_to_bound=cushion["cushion_peak_pa"] / cushion["cushion_bound_pa"])
         return out
     return run
 
@@ -72,19 +63,20 @@ def _dam_break_air(cs: float) -> Callable[[list[str]], dict[str, Any]]:
     def run(sets):
         sim = Simulation(load_config("dam_break_air", ["l0=0.01", "run.courant=0.1", f"cs_liquid={cs!r}",
                                                         "run.t_end=1.0", "run.progress=false", *sets]))
-        try:
-            res, stop = sim.run(), None
-        except SimulationError as e:
-            res, stop = e.result, str(e)
+        res, stop = validate._run_to_stop(sim)
         t = res.records.time
         return {"n_particles": sim.n_particles, "t_reached": float(t[-1]) if len(t) else 0.0, "stopped": stop,
                 "outcome": "completed" if stop is None else "stopped"}
     return run
 
 
-def _validation(name: str, fn: Callable, defaults: list[str]) -> Callable[[list[str]], dict[str, Any]]:
+def _validation(fn: Callable, scene: str | None = None, steps: int = 0) -> Callable[[list[str]], dict[str, Any]]:
+    """A validation case's scalar figures (``fn(overrides)``), run for ``steps`` steps at ``scene``'s Δt if given."""
     def run(sets):
-        r = fn([*defaults, *sets])
+        if scene is not None:
+            sim = Simulation(load_config(scene, ["run.progress=false", *sets]))
+            sets = [f"run.t_end={steps * sim.dt!r}", *sets]
+        r = fn(sets)
         out = {k: v for k, v in r.items() if isinstance(v, (int, float, str, bool, type(None)))}
         out["outcome"] = "completed" if not r.get("stopped") else "stopped"
         return out
@@ -102,20 +94,13 @@ def cases() -> list[tuple[str, float | None, Callable[[list[str]], dict[str, Any
         out.append((f"plate@{l0}/void/3.0", l0, _plate(l0, False, 3.0)))
         for v in (2.0, 3.0, 4.0):
             out.append((f"plate@{l0}/air/{v}", l0, _plate(l0, True, v)))
-    out.append(("two_layer/10000_steps", None, _validation("two_layer", validate.two_layer, [])))
+    out.append(("two_layer/10000_steps", None, _validation(validate.two_layer, "two_layer", 10000)))
     for cs in _draws(1500.0, 1e-6):
         out.append((f"dam_break_air@0.01/cs_liquid={cs!r}", 0.01, _dam_break_air(cs)))
-    out.append((f"piston@{validate.PISTON_RESOLUTIONS[-1]}", validate.PISTON_RESOLUTIONS[-1],
-                _validation("piston", lambda o: validate.piston_resolution(validate.PISTON_RESOLUTIONS[-1], o)[0],
-                            [])))
-    out.append(("gas_column", None, _validation("gas_column", validate.gas_column, [])))
+    finest = validate.PISTON_RESOLUTIONS[-1]
+    out.append((f"piston@{finest}", finest, _validation(lambda o: validate.piston_resolution(finest, o)[0])))
+    out.append(("gas_column", None, _validation(validate.gas_column)))
     return out
-
-
-def _two_layer_steps(sets: list[str]) -> list[str]:
-    """The two-layer tank for 10 000 steps at its scene Δt."""
-    sim = Simulation(load_config("two_layer", ["run.progress=false", *sets]))
-    return [f"run.t_end={10000 * sim.dt!r}", *sets]
 
 
 def main(argv=None) -> None:
@@ -130,24 +115,14 @@ def main(argv=None) -> None:
         for key, l0, _ in chosen:
             print(key)
         return
-    done = set()
-    if args.out and args.out.exists():
-        for line in args.out.read_text().splitlines():
-            if line.strip():
-                row = json.loads(line)
-                done.add((row["key"], tuple(row["set"])))
+    done = finished(args.out, lambda row: (row["key"], tuple(row["set"])))
     for key, l0, run in chosen:
         if (key, tuple(args.set)) in done:
             continue
-        sets = _two_layer_steps(args.set) if key.startswith("two_layer") else list(args.set)
         t0 = time.perf_counter()
-        row = {"case": key.split("@")[0].split("/")[0], "key": key, "l0": l0, "set": args.set, **run(sets),
+        row = {"case": key.split("@")[0].split("/")[0], "key": key, "l0": l0, "set": args.set, **run(list(args.set)),
                "wall_s": round(time.perf_counter() - t0, 1)}
-        line = json.dumps(row, default=str)
-        print(line, flush=True)
-        if args.out:
-            with args.out.open("a") as f:
-                f.write(line + "\n")
+        emit(row, args.out)
 
 
 if __name__ == "__main__":

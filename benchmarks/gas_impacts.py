@@ -17,15 +17,16 @@ true``) to every case, and they are part of the case's key.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
+from resumable import emit, finished
 
-from jcmps import eos, validate
+from jcmps import eos
 from jcmps.driver import SimulationError
+from jcmps.scenes.multiphase import gas_eos
 from jcmps.simulation import Simulation, load_config
 
 EOS = {"linear": [], "adiabatic": ["gamma_gas=1.4"]}
@@ -40,7 +41,7 @@ def run_case(name: str, v: float, l0: float, sets: list[str], periods: float) ->
     over = [f"l0={l0}", f"v0={v}", "run.courant=0.1", "run.progress=false", "run.output_interval=0", *EOS[name], *sets]
     sim = Simulation(load_config("piston", over))
     prm = sim.config.params
-    gamma, stiffness = validate.gas_eos_of(prm)
+    gamma, stiffness = gas_eos(prm)
     e_min, bound = eos.no_escape_bound(prm.rho_liquid * prm.liquid_height, v, prm.gas_thickness, gamma, stiffness)
     row = {"case": "piston_impact", "eos": name, "v": v, "l0": l0, "set": sets,
            "particles": sim.n_particles, "dt": sim.dt, "bound_pa": bound, "e_min_over_l0": e_min / sim.setup.l0}
@@ -67,23 +68,12 @@ def main(argv=None) -> None:
     ap.add_argument("--set", action="append", default=[], help="an override for every case (repeatable)")
     ap.add_argument("--out", type=Path, help="JSON-lines file: finished cases are appended and skipped on a rerun")
     args = ap.parse_args(argv)
-    done = set()
-    if args.out and args.out.exists():
-        for line in args.out.read_text().splitlines():
-            if line.strip():
-                done.add(case_key(json.loads(line)))
+    done = finished(args.out, case_key)
     for l0 in args.l0:
         for name in args.eos:
             for v in args.speeds:
-                key = (name, v, l0, tuple(args.set))
-                if key in done:
-                    continue
-                row = run_case(name, v, l0, list(args.set), args.periods)
-                line = json.dumps(row)
-                print(line, flush=True)
-                if args.out:
-                    with args.out.open("a") as f:
-                        f.write(line + "\n")
+                if (name, v, l0, tuple(args.set)) not in done:
+                    emit(run_case(name, v, l0, list(args.set), args.periods), args.out)
 
 
 if __name__ == "__main__":

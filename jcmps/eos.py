@@ -42,24 +42,25 @@ def adiabatic_compressibility(p, gamma, p_atm):
     return ratio ** (1.0 / gamma) / (gamma * p_atm * ratio)
 
 
-def compressibility(kappa_linear, p, phase, phys, adiabatic: bool):
-    """κ_i of every particle: 1/(ρ0 c²) (``kappa_linear``) on linear phases, κ(p_i^k) on adiabatic ones
-    (``phys.gamma[phase] > 0``); ``adiabatic`` (static) = False traces the linear κ only."""
+def _per_row(adiabatic_form, linear, p, phase, phys, adiabatic: bool):
+    """``adiabatic_form(p, γ, p_atm)`` on the rows of adiabatic phases (``phys.gamma[phase] > 0``), ``linear``
+    elsewhere; ``adiabatic`` (static) = False traces the linear value only."""
     if not adiabatic:
-        return kappa_linear
+        return linear
     gamma = phys.gamma[phase]
-    safe = jnp.where(gamma > 0, gamma, 1.0)
-    return jnp.where(gamma > 0, adiabatic_compressibility(p, safe, phys.p_atm), kappa_linear)
+    safe = jnp.where(gamma > 0, gamma, 1.0)  # a finite exponent on the linear rows, whose value is discarded
+    return jnp.where(gamma > 0, adiabatic_form(p, safe, phys.p_atm), linear)
+
+
+def compressibility(kappa_linear, p, phase, phys, adiabatic: bool):
+    """κ_i of every particle: 1/(ρ0 c²) (``kappa_linear``) on linear phases, κ(p_i^k) on adiabatic ones."""
+    return _per_row(adiabatic_compressibility, kappa_linear, p, phase, phys, adiabatic)
 
 
 def strain(p, kappa_linear, phase, phys, adiabatic: bool):
     """ε_i(p) of every particle at the gauge pressure p (array or per-row values): κ0 p on linear phases,
     ``adiabatic_strain`` on adiabatic ones."""
-    if not adiabatic:
-        return kappa_linear * p
-    gamma = phys.gamma[phase]
-    safe = jnp.where(gamma > 0, gamma, 1.0)
-    return jnp.where(gamma > 0, adiabatic_strain(p, safe, phys.p_atm), kappa_linear * p)
+    return _per_row(adiabatic_strain, kappa_linear * p, p, phase, phys, adiabatic)
 
 
 def layer_energy(x: float, e0: float, gamma: float, stiffness: float) -> float:

@@ -42,6 +42,7 @@ import numpy as np
 
 from . import data, eos, validate
 from .config import ConfigError
+from .scenes.multiphase import gas_eos
 from .scenes.tanks import KO_L
 from .simulation import Simulation, SimulationError, load_config
 
@@ -278,7 +279,7 @@ def cushion_bound(sim: Simulation) -> tuple[float, str]:
     ½ ρ_l h V², with the solver's own gas EOS (``jcmps.eos.no_escape_bound``: linear or adiabatic). At small V it is
     the small-strain amplitude V c_g √(ρ_g ρ_l h / e0)."""
     p = sim.config.params
-    gamma, stiffness = validate.gas_eos_of(p)
+    gamma, stiffness = gas_eos(p)
     _, p_max = eos.no_escape_bound(p.rho_liquid * p.liquid_height, p.v0, p.gas_thickness, gamma, stiffness)
     return p_max, "cushion (no escape, own EOS)"
 

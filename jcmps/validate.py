@@ -73,7 +73,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import data, eos, plotting
-from .scenes.multiphase import gas_sound_speed
+from .scenes.multiphase import gas_eos, gas_sound_speed
 from .signals import moving_average
 from .config import ConfigError
 from .simulation import Simulation, SimulationError, load_config
@@ -404,7 +404,7 @@ def _area_change(res, names) -> dict[str, float]:
 
 
 def pocket_eos(res, prm) -> dict[str, Any]:
-    """The pocket's pressure at its peak against the gas's own EOS (``gas_eos_of``) at the pocket's measured area,
+    """The pocket's pressure at its peak against the gas's own EOS (``jcmps.scenes.multiphase.gas_eos``) at the pocket's measured area,
     p_EOS = ρ_g c_g² (x − 1) (linear) or p_atm (x^γ − 1) (adiabatic), x = N l0²/A (N gas particles in the pocket
     region, A their summed area).
 
@@ -418,7 +418,7 @@ def pocket_eos(res, prm) -> dict[str, Any]:
     _, area = res.region_area("pocket")
     _, count = res.region_count("pocket")
     k = int(np.argmax(p_pocket))
-    p_eos = eos.layer_pressure(count[k] * prm.l0**2 / area[k], *gas_eos_of(prm))
+    p_eos = eos.layer_pressure(count[k] * prm.l0**2 / area[k], *gas_eos(prm))
 
     def off_eos(p):
         return float(abs(p / p_eos - 1)) if p_eos else float("inf")
@@ -657,11 +657,15 @@ def cushion_bound(mass: float, speed: float, gap: float, width: float, stiffness
     return h_min, eos.layer_pressure(gap / h_min, gamma, stiffness)
 
 
-def gas_eos_of(prm) -> tuple[float, float]:
-    """(γ, stiffness) of a liquid–gas scene's gas for ``jcmps.eos``: (γ, p_atm) adiabatic, (0, ρ_g c_g²) linear."""
-    if getattr(prm, "gamma_gas", 0.0) > 0:
-        return prm.gamma_gas, prm.p_atm
-    return 0.0, prm.rho_gas * prm.cs_gas**2
+def plate_cushion_figures(sim: Simulation, res, speed: float) -> dict[str, float]:
+    """A plate run with air: the cushion's peak (the mean pressure of the gas under the plate, probe ``cushion``)
+    and the no-escape bound of the run's own gas EOS (``cushion_bound``) with its gap h_min."""
+    prm = sim.config.params
+    gamma, stiffness = gas_eos(prm)
+    h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, stiffness, gamma, prm.gravity)
+    _, p_cushion = res.probe("cushion")
+    cushion = float(np.max(p_cushion)) if len(p_cushion) else float("nan")
+    return {"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min, "cushion_peak_pa": cushion}
 
 
 def plate_run(air: bool, speed: float, overrides):
@@ -691,12 +695,7 @@ def plate_cushion(overrides=None, out_dir: Path | None = None, tolerance: float 
                "stopped": stop, "steps": len(res.records.time), "momentum_balance_error": balance,
                "wall_s": round(res.wall_s, 2), "n_particles": sim.n_particles}
         if air:
-            gamma, stiffness = gas_eos_of(prm)  # the bound of the solver's own gas EOS
-            h_min, bound = cushion_bound(prm.mass, speed, prm.gap, prm.plate_width, stiffness, gamma, prm.gravity)
-            # the cushion's own pressure: the mean over the gas particles under the plate
-            _, p_cushion = res.probe("cushion")
-            cushion = float(np.max(p_cushion)) if len(p_cushion) else float("nan")
-            row.update({"cushion_bound_pa": bound, "cushion_bound_h_min_m": h_min, "cushion_peak_pa": cushion})
+            row.update(plate_cushion_figures(sim, res, speed))
         runs.append(row)
         if out_dir and speed == middle:
             b = res.body("plate")

@@ -56,6 +56,11 @@ def gas_bulk_modulus(p) -> float:
     return p.rho_gas * gas_sound_speed(p) ** 2
 
 
+def gas_eos(p) -> tuple[float, float]:
+    """(γ, stiffness) of the scene's gas for ``jcmps.eos``: (γ, p_atm) adiabatic, (0, ρ_g c_g²) linear."""
+    return (p.gamma_gas, p.p_atm) if p.gamma_gas > 0 else (0.0, gas_bulk_modulus(p))
+
+
 def liquid_gas_phases(p) -> tuple[Phase, ...]:
     liquid = Phase("liquid", p.rho_liquid, p.nu_liquid, p.cs_liquid)
     gas = Phase("gas", p.rho_gas, p.nu_gas, gas_sound_speed(p), gas=True, gamma=p.gamma_gas)
