@@ -1,8 +1,8 @@
 """Test options: ``--run-slow`` also runs the tests marked ``slow``.
 
-Two tiers. The default, ``python3 -m pytest -q`` (the README's command and CI's; 20–29 minutes on 2 cores,
-docs/benchmarks.md): the unit tests and a coarse run of every validation case with its figures checked
-(tests/test_validation_smoke.py).
+Two tiers. The default, ``python3 -m pytest -q -n 2`` (the README's command and CI's, on two pytest-xdist
+workers; about 9 minutes on 2 cores, docs/benchmarks.md): the unit tests and a coarse run of every validation
+case with its figures checked (tests/test_validation_smoke.py).
 The slow tier, ``--run-slow``: the validation cases at their own settings (tests/test_validation.py), the notebooks,
 the command-line reports, the picture script, multi-process and long fitting runs; ``jcmps validate all --json
 --out DIR`` runs every validation case and keeps its results (docs/validation/results.md).
@@ -29,7 +29,9 @@ def pytest_configure(config):
     each compiled program once for the whole session, and with it the exported chunks of ``jcmps.compile_cache``
     (traced and lowered once per session).
     """
-    cache = tempfile.mkdtemp(prefix="jcmps-test-xla-")
+    # the workers of ``-n 2`` (pytest-xdist) inherit the folder from the process that started them
+    cache = os.environ.get("JCMPS_TEST_XLA_CACHE") or tempfile.mkdtemp(prefix="jcmps-test-xla-")
+    os.environ["JCMPS_TEST_XLA_CACHE"] = cache
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     # the command-line runs the tests start as subprocesses share it
