@@ -82,7 +82,8 @@ class Scheme:
         dynamic_stabilisation: after the projection, pairs that the new velocities would bring closer than
             ``ds_distance`` l0 are set back to that distance along their direction (Tsuruta, Khayyer & Gotoh 2013;
             ``jcmps.scheme.stabilise.dynamic_stabilisation``).
-        ds_distance: the dynamic stabilisation's pair distance, in l0.
+        ds_distance: the dynamic stabilisation's pair distance, in l0; with ``multiphase`` a gas particle's share
+            of it is scaled by its EOS spacing 1/√(1 + ε(p)) (``jcmps.scheme.stabilise.gas_spacing``).
         collision: pairwise collision impulse for r < collision_distance · l0.
         restitution: coefficient of restitution of the collision model.
         clip_negative_pressure: set negative pressures to zero after the solve (single-phase liquid practice).
@@ -252,7 +253,8 @@ class SolverOptions:
         stop_on_failure: stop the run when a solve does not reach ``tol`` (otherwise it is reported).
         max_n_ratio: the run stops (a blow-up) when a fluid particle's number density exceeds this many n_ref
             (particles piled onto each other; measured peaks in dam breaks: 1.42 n0, 1.72 n0 with classic MPS).
-            n_ref is n0, or for a gas particle its EOS number density at its pressure, n0 (1 + ε(p)/s)
+            n_ref is n0, or for a gas particle its EOS number density at its pressure, n0 (1 + ε(p)/s), and for a
+            particle beside a gas n0 (1 + ε̄/s) with ε̄ the kernel mean of its neighbours' strain
             (``jcmps.step.reference_density_ratio``): a gas squeezed by its pressure is not piled up.
         min_n_ratio: ... or when a fluid particle off the free surface, with neighbours, falls below this many
             n_ref (a gas expanded far past what its pressure allows).

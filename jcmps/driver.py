@@ -198,8 +198,8 @@ def first_blowup(rec: StepRecord, solver: SolverOptions, speed_limit: float, bef
                    f"step (limit {float(np.broadcast_to(step_limit, bad.shape)[k]):.3g} m/s): blow-up")
     if cause == "dense":
         return k, (f"fluid {who(rec.n_max_particle[k])} has number density n = {float(rec.n_ratio_max[k]):.3g} "
-                   f"n_ref (n0; for a gas, its EOS density), above solver.max_n_ratio = {solver.max_n_ratio:g} "
-                   f"(particles piled up): blow-up")
+                   f"n_ref (n0; with a gas, the EOS density of the particle or of its neighbours), above "
+                   f"solver.max_n_ratio = {solver.max_n_ratio:g} (particles piled up): blow-up")
     if cause == "sparse":
         return k, (f"fluid {who(rec.n_min_particle[k])} has number density n = "
                    f"{float(rec.n_ratio_min[k]):.3g} n_ref off the free surface, below solver.min_n_ratio = "

@@ -103,6 +103,13 @@ def ecs_band_reference(n, p_old, pairs: ops.Pairs, re: float, member, strain, n0
     return jnp.where(n > n_max, n_max, jnp.where(n < n_min, n_min, n))
 
 
+def neighbourhood_strain(pairs: ops.Pairs, re: float, strain):
+    """ε̄_i = Σ_j w_ij ε_j / Σ_j w_ij over the neighbours within ``re`` (0 for a row without any): the EOS strain
+    of a particle's kernel, by the share of each neighbour in its number density."""
+    w = ops.pair_weights(pairs, re, None)
+    return jnp.sum(w * strain[pairs.j], axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1e-12)
+
+
 def band_members(rule: str, member, gas):
     """Whose pressures set a gas particle's band edges (``scheme.gas_ecs_band``): every member neighbour
     (``"member"``), the gas neighbours (``"gas"``) or none (``"self"``: the particle's own pressure)."""

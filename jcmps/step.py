@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from . import eos, neighbors, operators as ops, ppe
 from .bodies import body_peaks, move_bodies
 from .model import Model, StepRecord
-from .multiphase import particle_area, phase_areas
+from .multiphase import neighbourhood_strain, particle_area, phase_areas
 from .particles import DUMMY, FLUID, INACTIVE, WALL, Physics, State
 from .probes import probe_pressures, region_values, surge_front
 from .scheme import StepScheme, parts
@@ -245,12 +245,17 @@ def record(state: State, new: State, sol: ppe.PPESolution, ctx: Context, surface
 
 
 def reference_density_ratio(p, ctx: Context, state: State, phys: Physics, model: Model):
-    """n_ref/n0 of each particle for the pile-up and void checks: 1, or for a gas particle its EOS number density
-    at its new pressure, 1 + ε(p)/s (a gas squeezed to a third of its volume is not piled up)."""
+    """n_ref/n0 of each particle for the pile-up and void checks, at the new pressures: 1 in a single phase; for a
+    gas particle its EOS number density, 1 + ε_i/s (a gas squeezed to a third of its volume is not piled up); for
+    any other particle that of its neighbourhood, 1 + ε̄_i/s with ε̄_i = Σ_j w_ij ε_j / Σ_j w_ij over its
+    neighbours within re_n (ε = 0 but on gas particles): a liquid particle beside a squeezed gas counts the gas's
+    closer particles."""
     if not model.scheme.multiphase:
         return 1.0
-    eps = eos.strain(p, ctx.kappa0, state.phase, phys, model.adiabatic)
-    return jnp.where(ctx.masks.gas, jnp.maximum(1.0 + eps / model.hs_scale, 0.05), 1.0)
+    gas = ctx.masks.gas
+    eps = jnp.where(gas, eos.strain(p, ctx.kappa0, state.phase, phys, model.adiabatic), 0.0)
+    mean = neighbourhood_strain(ctx.pairs, model.re_n, eps)
+    return jnp.maximum(1.0 + jnp.where(gas, eps, mean) / model.hs_scale, 0.05)
 
 
 def blowup_diagnostics(n_ratio, fluid, surface, p, pos, vel) -> dict[str, jax.Array]:

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcmps import eos, validate
+from jcmps import eos, neighbors, operators as ops, validate
 from jcmps.config import ConfigError
 from jcmps.differentiable import Rollout, fd_check
 from jcmps.simulation import Simulation, load_config
@@ -99,7 +99,9 @@ def test_gamma_needs_an_adiabatic_scene():
 
 @pytest.mark.parametrize("over", [[], ["gamma_gas=1.4"]])
 def test_the_pile_up_check_reads_a_gas_against_its_eos_density(over):
-    """n_ref/n0 = 1 + ε(p)/s on gas particles (a gas squeezed by its pressure is not piled up), 1 elsewhere."""
+    """n_ref/n0 = 1 + ε(p)/s on gas particles (a gas squeezed by its pressure is not piled up); on the other
+    particles 1 + ε̄/s with ε̄ the kernel mean of their neighbours' strain: 1 far from the gas, between 1 and the
+    gas's value on the liquid's first rows above it."""
     from types import SimpleNamespace
 
     from jcmps.step import particle_masks, reference_density_ratio
@@ -110,8 +112,16 @@ def test_the_pile_up_check_reads_a_gas_against_its_eos_density(over):
     kappa_lin = 1.0 / (phys.rho[s.phase] * phys.cs[s.phase] ** 2)
     p = jnp.full(s.p.shape, 5e4)
     kappa0 = eos.compressibility(kappa_lin, p, s.phase, phys, model.adiabatic)
-    ratio = np.asarray(reference_density_ratio(p, SimpleNamespace(masks=m, kappa0=kappa0), s, phys, model))
+    pairs = ops.pair_geometry(s.pos, neighbors.build(s.pos, m.active, model.grid, model.re_max).idx)
+    ctx = SimpleNamespace(masks=m, kappa0=kappa0, pairs=pairs)
+    ratio = np.asarray(reference_density_ratio(p, ctx, s, phys, model))
     gas = np.asarray(m.gas)
     eps = (1 + 5e4 / P_ATM) ** (1 / GAMMA) - 1 if over else 5e4 / (1.2 * 340.0**2)
     np.testing.assert_allclose(ratio[gas], 1 + eps / model.hs_scale, rtol=1e-12)
-    assert np.all(ratio[~gas] == 1.0) and 1 + eps / model.hs_scale > 1.3
+    assert 1 + eps / model.hs_scale > 1.3
+    liquid = np.asarray(m.fluid) & ~gas
+    y, gas_top = np.asarray(s.pos[1]), float(np.asarray(s.pos[1])[gas].max())
+    far = liquid & (y > gas_top + model.re_n + 1e-9)  # re_n in metres
+    near = liquid & (y < gas_top + 1.01 * model.l0)
+    assert far.any() and near.any() and np.all(ratio[far] == 1.0)
+    assert np.all((ratio[near] > 1.0) & (ratio[near] < 1 + eps / model.hs_scale))

@@ -137,6 +137,32 @@ def test_collision_shares_the_impulse_by_mass():
     assert abs(out[0, 0] - 1.0) < 3e-3  # the liquid particle keeps its speed within 0.3 %
 
 
+def test_dynamic_stabilisation_restores_the_pair_distance_and_follows_the_gas_spacing():
+    """A head-on pair that the new velocities would bring to 0.3 apart is set back to exactly d, momentum
+    conserved; with per-particle distances the pair takes their mean, and a gas particle's share is its EOS spacing
+    l0/√(1 + ε)."""
+    from jcmps.scheme.stabilise import dynamic_stabilisation, gas_spacing
+
+    pos = jnp.array([[0.0, 0.5], [0.0, 0.0]])
+    pairs = ops.pair_geometry(pos, jnp.array([[1, 2], [0, 2]]))  # sentinel index 2 = no neighbour
+    vel = jnp.array([[1.0, -1.0], [0.0, 0.0]])
+    dt, fluid, solid = 0.1, jnp.ones(2, bool), jnp.zeros(2, bool)
+    for mass, distance, expected in ((jnp.array([1.0, 1.0]), 0.8, 0.8),
+                                     (jnp.array([1000.0, 1.2]), 0.8, 0.8),
+                                     (jnp.array([1.0, 1.0]), jnp.array([0.8, 0.4]), 0.6)):
+        moved = pos + dt * vel  # r' = r^k + Δt u
+        du = np.asarray(dynamic_stabilisation(moved, vel, dt, pairs, fluid, solid, mass, distance)).T
+        new = np.asarray(moved) + dt * du
+        assert new[0, 1] - new[0, 0] == pytest.approx(expected, abs=1e-12)
+        m = np.asarray(mass)
+        assert m @ du[0] == pytest.approx(0.0, abs=1e-9 * m.sum())
+    # a pair already farther apart than d is left alone
+    du = dynamic_stabilisation(pos, jnp.zeros_like(vel), dt, pairs, fluid, solid, jnp.ones(2), 0.4)
+    assert np.all(np.asarray(du) == 0.0)
+    spacing = np.asarray(gas_spacing(jnp.array([0.44, 0.44, -0.19]), jnp.array([True, False, True])))
+    np.testing.assert_allclose(spacing, [1 / 1.2, 1.0, 1 / 0.9], rtol=1e-12)
+
+
 @pytest.mark.slow
 def test_liquid_impact_without_gas_reaches_the_acoustic_pressure():
     """A compressible liquid body (c_l resolved by Δt) striking a wall: the centre wall peak within 25 % of ρ_l c_l V."""
@@ -282,3 +308,17 @@ def test_gas_band_from_gas_or_own_pressure_ignores_the_liquid_beside_it():
     assert term[i] == pytest.approx(0.1 * s * 0.05 * n_eos / (n0 * 1e-5), rel=1e-12)
     assert np.all(term[~np.asarray(gas)] == 0.0)
     assert np.all(np.asarray(mp.gas_relaxation(band, band, gas, n0, 1e-5, 0.1, s)) == 0.0)
+
+
+def test_neighbourhood_strain_is_the_kernel_share_of_each_neighbours_strain():
+    """ε̄ is ε itself in a uniform field, 0 far from a strained gas, ε deep inside it, and between the two at the
+    interface (the pile-up check's reference for a liquid particle beside a squeezed gas)."""
+    pos, pairs = _pairs()
+    uniform = np.asarray(mp.neighbourhood_strain(pairs, 2.1, jnp.full(pos.shape[1], 0.3)))
+    np.testing.assert_allclose(uniform, 0.3, rtol=1e-12)
+    y = np.asarray(pos[1])
+    gas = y > 8.0
+    mean = np.asarray(mp.neighbourhood_strain(pairs, 2.1, jnp.where(jnp.asarray(gas), 0.5, 0.0)))
+    assert np.all(mean[y < 5.0] == 0.0) and np.allclose(mean[y > 11.0], 0.5, rtol=1e-12)
+    interface = (y > 7.0) & (y < 9.0)
+    assert np.all((mean[interface] > 0.05) & (mean[interface] < 0.45))

@@ -1,8 +1,9 @@
 """What keeps particles apart and regular after the projection.
 
 * dynamic stabilisation (``scheme.dynamic_stabilisation``, Tsuruta, Khayyer & Gotoh 2013): pairs that the new
-  velocities would bring closer than (1 − Cr) l0 are set back to that distance along their direction
-  (``dynamic_stabilisation``);
+  velocities would bring closer than d l0 are set back to that distance along their direction
+  (``dynamic_stabilisation``); a gas particle's share of d follows its EOS spacing (``gas_spacing``), so a gas
+  compressed by its pressure is not pushed back to the liquid's spacing;
 * collision (``scheme.collision``): a pairwise impulse between approaching particles closer than
   ``collision_distance`` l0 (``collide``);
 * the gas Mach cap (``scheme.gas_speed_limit``, multiphase): a gas particle moves at most M × its sound speed;
@@ -20,7 +21,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 
-from .. import multiphase as mp, operators as ops
+from .. import eos, multiphase as mp, operators as ops
 from ..particles import DUMMY
 
 
@@ -43,10 +44,17 @@ def collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
     return jnp.stack([ui + jnp.sum(imp * ex, axis=1), vi + jnp.sum(imp * ey, axis=1)])
 
 
+def gas_spacing(strain, gas):
+    """ℓ_i/l0 (N,): 1/√(1 + ε_i) for a gas particle at the EOS strain ε_i = ρ/ρ0 − 1 of its pressure (a 2D
+    particle's area is l0²/(1 + ε)), 1 for every other particle."""
+    return jnp.where(gas, 1.0 / jnp.sqrt(jnp.maximum(1.0 + strain, 0.05)), 1.0)
+
+
 def dynamic_stabilisation(pos, vel, dt, pairs: ops.Pairs, fluid, solid, mass, distance):
     """Dynamic stabilisation (Tsuruta, Khayyer & Gotoh 2013): the velocity change of each row,
-    Δu_i = −(1/Δt) Σ_j μ_ij (√(d² − r⊥²) − r∥) e_ij over the pairs whose new separation r'_ij = r'_j − r'_i,
-    r' = r^k + Δt u (``pos``, ``vel``), is shorter than d = ``distance``; e_ij is the pair's direction in ``pairs``
+    Δu_i = −(1/Δt) Σ_j μ_ij (√(d_ij² − r⊥²) − r∥) e_ij over the pairs whose new separation r'_ij = r'_j − r'_i,
+    r' = r^k + Δt u (``pos``, ``vel``), is shorter than d_ij: ``distance`` itself, or, where it is a per-particle
+    array d_i (N,), the pair's mean (d_i + d_j)/2; e_ij is the pair's direction in ``pairs``
     (before the pressure step), r∥ = r'_ij·e_ij and r⊥ = |r'_ij − r∥ e_ij|, so the correction restores |r'_ij| = d
     along e_ij. μ_ij = m_j/(m_i + m_j) between fluid particles (pairwise antisymmetric: momentum is conserved),
     1 against a wall or dummy particle (it does not move). Rows that are not fluid get 0. ``mass``: any quantity
@@ -57,6 +65,8 @@ def dynamic_stabilisation(pos, vel, dt, pairs: ops.Pairs, fluid, solid, mass, di
     ex, ey = pairs.dx * pairs.inv_r, pairs.dy * pairs.inv_r
     par = rx * ex + ry * ey
     perp2 = jnp.maximum(rx * rx + ry * ry - par * par, 0.0)
+    if jnp.ndim(distance) > 0:
+        distance = 0.5 * (ops.rows(pairs, distance)[:, None] + distance[pairs.j])
     close = (pairs.valid & ops.rows(pairs, fluid)[:, None] & (fluid | solid)[pairs.j]
              & (rx * rx + ry * ry < distance**2))
     gap = jnp.where(close, jnp.sqrt(jnp.where(close, distance**2 - perp2, 1.0)) - par, 0.0)
@@ -102,6 +112,7 @@ class Stabilisation(eqx.Module):
 
     dynamic: bool = eqx.field(static=True)
     ds_distance: float = eqx.field(static=True)
+    ds_gas_spacing: bool = eqx.field(static=True)  # multiphase: d follows each gas particle's EOS spacing
     collision: bool = eqx.field(static=True)
     collision_distance: float = eqx.field(static=True)
     restitution: float = eqx.field(static=True)
@@ -115,13 +126,14 @@ class Stabilisation(eqx.Module):
     @classmethod
     def of(cls, scheme):
         mph = scheme.multiphase
-        return cls(scheme.dynamic_stabilisation, scheme.ds_distance, scheme.collision, scheme.collision_distance,
+        return cls(scheme.dynamic_stabilisation, scheme.ds_distance, mph, scheme.collision, scheme.collision_distance,
                    scheme.restitution,
                    scheme.gas_speed_limit if mph else 0.0, scheme.shifting, scheme.shifting_phases,
                    scheme.shifting_max, scheme.liquid_shifting, mph and scheme.drop_gas_in_walls)
 
     def velocities(self, vel_new, ctx, state, phys, phase, rho0, model):
-        """The Mach cap on gas particles, then the dynamic stabilisation or the collision impulses."""
+        """The Mach cap on gas particles, then the dynamic stabilisation (with a gas, at the pair distance
+        d (ℓ_i + ℓ_j)/2 of ``gas_spacing`` at p^k) or the collision impulses."""
         m = ctx.masks
         if self.gas_speed_limit > 0:
             # choked escape: |u| ≤ c_g at the throat (the square root taken above the cap only: a particle at rest
@@ -132,6 +144,9 @@ class Stabilisation(eqx.Module):
             vel_new = vel_new * jnp.where(over, cap / jnp.sqrt(jnp.where(over, sq, cap**2)), 1.0)
         if self.dynamic:
             dist = self.ds_distance * model.l0
+            if self.ds_gas_spacing:
+                strain = eos.strain(state.p, ctx.kappa0, state.phase, phys, model.adiabatic)
+                dist = dist * gas_spacing(strain, m.gas)
             pos_new = state.pos + ctx.dt * vel_new
             du = ops.map_rows(lambda pb: dynamic_stabilisation(pos_new, vel_new, ctx.dt, pb, m.fluid, m.solid, rho0,
                                                                dist), ctx.pos_star, ctx.nl.idx)
