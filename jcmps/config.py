@@ -83,7 +83,7 @@ class Scheme:
             ``ds_distance`` l0 are set back to that distance along their direction (Tsuruta, Khayyer & Gotoh 2013;
             ``jcmps.scheme.stabilise.dynamic_stabilisation``).
         ds_distance: the dynamic stabilisation's pair distance, in l0; with ``multiphase`` a gas particle's share
-            of it is scaled by its EOS spacing 1/√(1 + ε(p)) (``jcmps.scheme.stabilise.gas_spacing``).
+            of it is scaled by its EOS spacing 1/(1 + ε(p)) (``jcmps.scheme.stabilise.gas_spacing``).
         collision: pairwise collision impulse for r < collision_distance · l0.
         restitution: coefficient of restitution of the collision model.
         clip_negative_pressure: set negative pressures to zero after the solve (single-phase liquid practice).

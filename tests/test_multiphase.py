@@ -140,7 +140,7 @@ def test_collision_shares_the_impulse_by_mass():
 def test_dynamic_stabilisation_restores_the_pair_distance_and_follows_the_gas_spacing():
     """A head-on pair that the new velocities would bring to 0.3 apart is set back to exactly d, momentum
     conserved; with per-particle distances the pair takes their mean, and a gas particle's share is its EOS spacing
-    l0/√(1 + ε)."""
+    l0/(1 + ε)."""
     from jcmps.scheme.stabilise import dynamic_stabilisation, gas_spacing
 
     pos = jnp.array([[0.0, 0.5], [0.0, 0.0]])
@@ -159,8 +159,8 @@ def test_dynamic_stabilisation_restores_the_pair_distance_and_follows_the_gas_sp
     # a pair already farther apart than d is left alone
     du = dynamic_stabilisation(pos, jnp.zeros_like(vel), dt, pairs, fluid, solid, jnp.ones(2), 0.4)
     assert np.all(np.asarray(du) == 0.0)
-    spacing = np.asarray(gas_spacing(jnp.array([0.44, 0.44, -0.19]), jnp.array([True, False, True])))
-    np.testing.assert_allclose(spacing, [1 / 1.2, 1.0, 1 / 0.9], rtol=1e-12)
+    spacing = np.asarray(gas_spacing(jnp.array([0.25, 0.25, -0.2]), jnp.array([True, False, True])))
+    np.testing.assert_allclose(spacing, [0.8, 1.0, 1.25], rtol=1e-12)
 
 
 @pytest.mark.slow
@@ -322,3 +322,22 @@ def test_neighbourhood_strain_is_the_kernel_share_of_each_neighbours_strain():
     assert np.all(mean[y < 5.0] == 0.0) and np.allclose(mean[y > 11.0], 0.5, rtol=1e-12)
     interface = (y > 7.0) & (y < 9.0)
     assert np.all((mean[interface] > 0.05) & (mean[interface] < 0.45))
+
+
+def test_a_wall_beside_a_gas_is_a_dirichlet_row_only_where_it_is_sparse():
+    """The same wall row (n = 0.94 n0, asymmetric) is a free-surface row beside void and an unknown beside a gas;
+    beside a gas it is Dirichlet again once sparse (n < β_low n0). Fluid rows keep the threshold rule."""
+    from types import SimpleNamespace
+
+    from jcmps.config import Scheme
+    from jcmps.scheme.surface import FreeSurface
+
+    test = FreeSurface.of(Scheme(multiphase=True, surface_blend=False, surface_count=0.0, surface_pressure="zero"))
+    n0 = 10.0
+    model = SimpleNamespace(n0_n=n0)
+    wall = jnp.array([True, True, True, False])
+    masks = SimpleNamespace(member=jnp.ones(4, bool), wall=wall, gas=jnp.zeros(4, bool), fluid=~wall)
+    geo = {"n_small": jnp.array([9.4, 9.4, 7.0, 9.4]), "asym": jnp.full(4, 0.3),
+           "borders_gas": jnp.array([False, True, True, True])}
+    surface = np.asarray(test(None, geo, masks, model))
+    assert surface.tolist() == [True, False, True, True]

@@ -45,9 +45,11 @@ def collide(vel, pairs: ops.Pairs, fluid, solid, mass, distance, restitution):
 
 
 def gas_spacing(strain, gas):
-    """ℓ_i/l0 (N,): 1/√(1 + ε_i) for a gas particle at the EOS strain ε_i = ρ/ρ0 − 1 of its pressure (a 2D
-    particle's area is l0²/(1 + ε)), 1 for every other particle."""
-    return jnp.where(gas, 1.0 / jnp.sqrt(jnp.maximum(1.0 + strain, 0.05)), 1.0)
+    """ℓ_i/l0 (N,): 1/(1 + ε_i) for a gas particle at the EOS strain ε_i = ρ/ρ0 − 1 of its pressure, 1 for every
+    other particle. It is the spacing of a gas compressed by ε along one direction (a film squeezed between a front
+    and a wall), the closest its EOS allows: the isotropic 1/√(1 + ε) pushed such a film apart and the liquid
+    impact's pocket missed its EOS by 53 % (12 % with this; docs/findings.md)."""
+    return jnp.where(gas, 1.0 / jnp.maximum(1.0 + strain, 0.05), 1.0)
 
 
 def dynamic_stabilisation(pos, vel, dt, pairs: ops.Pairs, fluid, solid, mass, distance):

@@ -4,7 +4,10 @@ surface_i = member_i & (ñ_i < β n0) & (a_i > a_max or n_i < β_low n0), with a
 |(1/n0) Σ_j w_ij r_ij/r| and, for a gas particle, β_gas in place of β_low (an expanded gas is not void).
 ``scheme.surface_gas_volume`` (multiphase) counts each gas neighbour with its volume n0/n_j in ñ and a
 (``jcmps.multiphase.volume_weighted_surface_terms``); ``scheme.surface_count`` adds the count rule
-(``fragment_rows``).
+(``fragment_rows``). With ``scheme.multiphase`` a wall row with a gas neighbour within re_n borders the gas, not
+void, and is a Dirichlet row only where it is sparse (n_i < β_low n0): a side wall beside a gas squeezed to 1.5 n0
+read n = 0.94 n0 with a_i > a_max, took p = 0 and emptied the gas's pressure in one step (the piston at 3 m/s,
+docs/findings.md).
 
 The free surface itself lies half a spacing beyond the centres of its particles. With ``scheme.surface_pressure =
 "extrapolated"`` a fluid surface row takes the pressure of that offset, p_D,i = max(0, −(l0/2) n̂_i·⟨∇p^k⟩_i)
@@ -114,10 +117,13 @@ class FreeSurface(eqx.Module):
         return surface_pressure(geo["surface_normal"], geo["surface_grad"], model.l0, rows_mask, geo.get("corr"))
 
     def pair_sums(self, pairs, p_old, model, gas, solid) -> dict:
-        """The sums over one block of rows that the test needs besides n_i: ``asym``, ``few``, with ``blend``
+        """The sums over one block of rows that the test needs besides n_i: ``asym``, ``few``, with ``multiphase``
+        ``borders_gas`` (a gas neighbour within re_n), with ``blend``
         ``touches_solid`` (a wall or dummy neighbour within re_n), and with ``extrapolated`` the sums of
         ``extrapolation_sums`` (``asym`` is then |A_i| of its vector)."""
         out = {}
+        if self.multiphase:
+            out["borders_gas"] = ops.neighbor_count(pairs, model.re_n, gas) > 0
         if self.blend:
             out["touches_solid"] = ops.neighbor_count(pairs, model.re_n, solid) > 0
         if self.extrapolated:
@@ -161,6 +167,8 @@ class FreeSurface(eqx.Module):
         low = jnp.where(m.gas, self.beta_gas, self.beta_low) * model.n0_n
         n_test, asym = self.terms(pairs, geo, m, model)
         surface = m.member & (n_test < self.beta * model.n0_n) & ((asym > self.asymmetry) | (n_small < low))
+        if self.multiphase:  # a wall beside a gas borders the gas, not void
+            surface = jnp.where(m.wall & geo["borders_gas"], n_small < low, surface)
         if self.blend:  # on the blended rows the ramps take the threshold rows; only the emptiest stay Dirichlet
             emptiest = m.member & (n_small < low - BLEND_SPARSE * model.n0_n)
             surface = jnp.where(self.blended_rows(geo, m), emptiest, surface)
