@@ -10,6 +10,12 @@ cache). ``import jcmps`` turns it on, in this order of precedence:
 * ``JCMPS_COMPILE_CACHE=/some/folder`` puts it there;
 * otherwise ``$XDG_CACHE_HOME/jcmps/xla`` (``~/.cache/jcmps/xla``).
 
+In the last two cases the entries go into a subfolder named for the processor (``machine_tag``): XLA:CPU
+compiles for the host's instruction set and JAX's cache key does not include it, so a home folder shared by
+machines of two CPU models (a cluster, a restarted cloud machine) would load code built for the other one; XLA
+warns "Machine type used for XLA:CPU compilation doesn't match the machine type for execution ... could lead to
+execution errors such as SIGILL" and runs it anyway.
+
 Two kinds of entry live there. JAX's own: the compiled XLA executables of programs that took at least
 ``MIN_COMPILE_S`` to compile. And jcmps's (``programs/``): a run's chunk of steps traced and lowered to StableHLO
 and serialised with ``jax.export`` (``chunk_program``), so that a later process skips the tracing and lowering as
@@ -46,16 +52,35 @@ def default_folder() -> Path:
     return Path(base) / "jcmps" / "xla"
 
 
+@functools.cache
+def machine_tag() -> str:
+    """``cpu-`` and 12 hex digits of a hash of this processor's model name and feature flags (``/proc/cpuinfo``;
+    elsewhere ``platform.processor()`` and ``platform.machine()``): the same on every machine of one CPU model."""
+    import platform
+
+    described = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            lines = f.read().split("\n\n")[0].splitlines()  # the first processor
+        described = "\n".join(ln for ln in lines if ln.split(":")[0].strip() in ("model name", "flags", "Features",
+                                                                                 "CPU part", "vendor_id"))
+    except OSError:
+        pass
+    described = described or f"{platform.processor()} {platform.machine()}"
+    return "cpu-" + hashlib.sha256(described.encode()).hexdigest()[:12]
+
+
 def enable(folder: str | os.PathLike | None = None) -> str | None:
     """Turn JAX's persistent compilation cache on (see the module docstring); returns the folder in use, or None
-    when the cache is off. An explicit ``folder`` overrides the environment but not a folder JAX already has."""
+    when the cache is off. An explicit ``folder`` overrides the environment but not a folder JAX already has; the
+    entries go into its ``machine_tag`` subfolder."""
     current = jax.config.jax_compilation_cache_dir
     if current:
         return current
     setting = os.environ.get("JCMPS_COMPILE_CACHE", "").strip()
     if folder is None and setting.lower() in OFF:
         return None
-    path = Path(folder or setting or default_folder()).expanduser()
+    path = Path(folder or setting or default_folder()).expanduser() / machine_tag()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:  # a read-only home: run without the cache rather than fail

@@ -29,8 +29,12 @@ def _cache_folder_of_a_fresh_process(env_value: str | None) -> str:
 
 
 def test_import_turns_the_cache_on_where_the_environment_says(tmp_path, monkeypatch):
-    assert _cache_folder_of_a_fresh_process(str(tmp_path / "here")) == str(tmp_path / "here")
-    assert (tmp_path / "here").is_dir()
+    """In the folder the environment names, in the subfolder of this processor's model (XLA:CPU code built for
+    another CPU model must not be loaded here)."""
+    tag = compile_cache.machine_tag()
+    assert tag.startswith("cpu-") and len(tag) == 16 and tag == compile_cache.machine_tag()
+    assert _cache_folder_of_a_fresh_process(str(tmp_path / "here")) == str(tmp_path / "here" / tag)
+    assert (tmp_path / "here" / tag).is_dir()
     # JCMPS_COMPILE_CACHE=off: the early return of enable(), read here without a second process
     monkeypatch.setenv("JCMPS_COMPILE_CACHE", "off")
     folder = jax.config.jax_compilation_cache_dir
