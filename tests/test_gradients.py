@@ -48,6 +48,21 @@ def test_piston_gradients_match_finite_differences(piston, param, step):
     assert r["grad"] != 0.0 and r["fd"] != 0.0, r
 
 
+def test_piston_gradient_through_dynamic_stabilisation_and_the_phase_source(piston):
+    """The liquid–gas candidate scheme (DS at the gas's EOS spacing, liquid rows measuring their own phase, the gas
+    band of each particle's own pressure): d(loss)/d(cs_gas) through 60 steps matches central differences, and
+    the scheme changes the rollout (the loss differs from the default scheme's)."""
+    over = ["l0=0.01", "solver.tol=1e-12", "solver.density_tol=0", "run.progress=false",
+            "scheme.dynamic_stabilisation=true", "scheme.interface_source=phase", "scheme.gas_ecs_band=self"]
+    ro = Rollout(Simulation(load_config("piston", over)), 60, ["cs_gas"])
+    vals = ro.base_values()
+    r = fd_check(ro, gas_loss, vals, "cs_gas")
+    assert r["fd_consistency"] < 1e-4 and r["rel_error"] <= 1e-4 and r["grad"] != 0.0, r
+    default_ro, _ = piston
+    default_loss = float(gas_loss(default_ro.forward(default_ro.base_values())))  # same parameters, default scheme
+    assert abs(float(gas_loss(ro.forward(vals))) / default_loss - 1) > 1e-3
+
+
 def test_ecs_band_is_active_in_the_piston_rollout(piston):
     """The bounds matter only where gas particles leave the band: their derivative must be clearly non-zero."""
     ro, vals = piston
