@@ -34,6 +34,7 @@ import functools
 import hashlib
 import importlib.metadata
 import os
+import platform
 import sys
 from collections import OrderedDict
 from collections.abc import Callable
@@ -56,8 +57,6 @@ def default_folder() -> Path:
 def machine_tag() -> str:
     """``cpu-`` and 12 hex digits of a hash of this processor's model name and feature flags (``/proc/cpuinfo``;
     elsewhere ``platform.processor()`` and ``platform.machine()``): the same on every machine of one CPU model."""
-    import platform
-
     described = ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:

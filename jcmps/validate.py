@@ -404,9 +404,9 @@ def _area_change(res, names) -> dict[str, float]:
 
 
 def pocket_eos(res, prm) -> dict[str, Any]:
-    """The pocket's pressure at its peak against the gas's own EOS (``jcmps.scenes.multiphase.gas_eos``) at the pocket's measured area,
-    p_EOS = ρ_g c_g² (x − 1) (linear) or p_atm (x^γ − 1) (adiabatic), x = N l0²/A (N gas particles in the pocket
-    region, A their summed area).
+    """The pocket's pressure at its peak against the gas's own EOS (``jcmps.scenes.multiphase.gas_eos``) at the
+    pocket's measured area, p_EOS = ρ_g c_g² (x − 1) (linear) or p_atm (x^γ − 1) (adiabatic), x = N l0²/A (N gas
+    particles in the pocket region, A their summed area).
 
     The pocket's pressure is its volume-weighted mean p̄_V = Σ p_i A_i / A (``jcmps.probes``): the continuum's mean
     over the pocket, and the one mean that equals p_EOS whenever each particle follows the EOS, however unevenly the

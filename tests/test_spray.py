@@ -88,9 +88,9 @@ def test_count_threshold_lies_between_a_corner_and_a_flat_free_surface():
 def test_count_rule_leaves_rows_that_border_gas():
     """A convex liquid corner has 5 neighbours within 2.1 l0 (fewer than 0.65 N0 = 7.8): in void it is a free-surface
     row by the count rule; bordered by an expanded gas (spacing 2 l0, so the count stays low) it is not, since its
-    PPE row couples to the gas rows. Without the gas argument (single phase) the rule counts every neighbour."""
+    PPE row couples to the gas rows. Without the bordering rows (single phase) the rule counts every neighbour."""
     from jcmps import operators as ops
-    from jcmps.scheme.surface import fragment_rows
+    from jcmps.scheme.surface import borders_gas, fragment_rows
 
     liquid = np.array([[x, y] for x in range(4) for y in range(4)], float).T  # corner at (3, 3)
     steps = np.arange(-1.5, 8.0, 2.0)
@@ -105,6 +105,6 @@ def test_count_rule_leaves_rows_that_border_gas():
     count_liquid = np.asarray(ops.neighbor_count(pairs, 2.1, ~is_gas))
     assert count_liquid[corner] == 5
     in_void = np.asarray(fragment_rows(pairs, 2.1, ~is_gas, None, 0.65 * 12))
-    in_gas = np.asarray(fragment_rows(pairs, 2.1, everyone, is_gas, 0.65 * 12))
+    in_gas = np.asarray(fragment_rows(pairs, 2.1, everyone, borders_gas(pairs, 2.1, is_gas), 0.65 * 12))
     assert in_void[corner] and not in_gas[corner]
     assert np.asarray(ops.neighbor_count(pairs, 2.1, everyone))[corner] < 0.65 * 12  # the gas alone fills no count

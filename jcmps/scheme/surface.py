@@ -40,17 +40,21 @@ import jax.numpy as jnp
 from .. import multiphase as mp, operators as ops
 
 
-def fragment_rows(pairs: ops.Pairs, re: float, active, gas, limit: float):
+def borders_gas(pairs: ops.Pairs, re: float, gas):
+    """(N,) bool: the rows with a gas neighbour within ``re``: they border gas, not void."""
+    return ops.neighbor_count(pairs, re, gas) > 0
+
+
+def fragment_rows(pairs: ops.Pairs, re: float, active, bordering, limit: float):
     """Rows that the count rule of the free-surface test (``scheme.surface_count``) takes as free surface.
 
-    few_i = (#{j active : r_ij < re} < limit) and (no gas neighbour within re). A row with a gas neighbour borders
-    gas, not void: its PPE row couples to the gas rows, and an expanded gas thins the count without leaving a void.
-    ``gas`` = None (single phase) drops the second condition; ``active`` = None counts every listed neighbour.
+    few_i = (#{j active : r_ij < re} < limit) and not ``bordering``_i (``borders_gas``: a gas neighbour within re).
+    A row with a gas neighbour borders gas, not void: its PPE row couples to the gas rows, and an expanded gas thins
+    the count without leaving a void. ``bordering`` = None (single phase) drops the second condition; ``active`` =
+    None counts every listed neighbour.
     """
     few = ops.neighbor_count(pairs, re, active) < limit
-    if gas is not None:
-        few = few & (ops.neighbor_count(pairs, re, gas) == 0)
-    return few
+    return few if bordering is None else few & ~bordering
 
 
 BLEND_N = 0.03  # half-width of the n/n0 ramp around β
@@ -123,7 +127,7 @@ class FreeSurface(eqx.Module):
         ``extrapolation_sums`` (``asym`` is then |A_i| of its vector)."""
         out = {}
         if self.multiphase:
-            out["borders_gas"] = ops.neighbor_count(pairs, model.re_n, gas) > 0
+            out["borders_gas"] = borders_gas(pairs, model.re_n, gas)
         if self.blend:
             out["touches_solid"] = ops.neighbor_count(pairs, model.re_n, solid) > 0
         if self.extrapolated:
@@ -132,8 +136,7 @@ class FreeSurface(eqx.Module):
             out["asym"] = (jnp.sqrt(jnp.sum(out["surface_normal"] ** 2, axis=1)) if self.extrapolated
                            else ops.asymmetry(pairs, model.re_n, model.n0_n, None))
         if self.count > 0:
-            out["few"] = fragment_rows(pairs, model.re_n, None, gas if self.multiphase else None,
-                                       self.count * model.count_n)
+            out["few"] = fragment_rows(pairs, model.re_n, None, out.get("borders_gas"), self.count * model.count_n)
         return out
 
     def terms(self, pairs, geo, m, model):
