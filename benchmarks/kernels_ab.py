@@ -59,8 +59,8 @@ def package_run(pkg, k: int, state_np, phys_np, steps: int):
     sim_mod, particles, step_mod = pkg.simulation, pkg.particles, pkg.integrate
     cfg = sim_mod.load_config(bench.SCENE, [f"l0={bench.BASE_L0 / k!r}", "run.progress=false"])
     sim = sim_mod.Simulation(cfg)
-    state = particles.State(*[jnp.asarray(x) for x in state_np])
-    phys = type(sim.physics)(*[jnp.asarray(x) for x in phys_np])
+    state = particles.State(*[None if x is None else jnp.asarray(x) for x in state_np])
+    phys = type(sim.physics)(*[None if x is None else jnp.asarray(x) for x in phys_np])
     model = sim.model
 
     def compile_for(m) -> float:

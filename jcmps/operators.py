@@ -73,12 +73,15 @@ def map_rows(fn, pos, idx, block: int = ROW_BLOCK):
     """``fn(pairs)`` evaluated on blocks of ``block`` rows of the neighbour list and joined: the same values as
     ``fn(pair_geometry(pos, idx))`` for a ``fn`` whose results are per row (leading axis N), up to rounding.
 
-    ``fn`` returns a pytree of arrays whose leading axis is the block's rows. The list is padded to whole blocks
-    with sentinel rows (of particle N − 1, no neighbours), whose results are dropped.
+    ``fn`` returns a pytree of arrays whose leading axis is the block's rows. The rows are cut into the fewest
+    blocks of at most ``block`` rows, but at least two, of equal size ⌈N/blocks⌉, the last padded with sentinel
+    rows (of particle N − 1, no neighbours), whose results are dropped. Equal blocks: 2 162 rows make 2 × 1 081,
+    not 2 × 2 048, which nearly doubled the work. At least two: XLA inlines a one-block map into the whole-array
+    form, which took twice the time (docs/benchmarks.md, "Small steps").
     """
     n, k = idx.shape
-    b = min(block, n)
-    nb = -(-n // b)
+    nb = max(-(-n // block), min(2, n))
+    b = -(-n // nb)
     idx_p = jnp.pad(idx, ((0, nb * b - n), (0, 0)), constant_values=n).reshape(nb, b, k)
     rows_p = jnp.minimum(jnp.arange(nb * b, dtype=idx.dtype), n - 1).reshape(nb, b)
     out = jax.lax.map(lambda a: fn(pair_geometry(pos, a[1], a[0])), (rows_p, idx_p))
