@@ -227,7 +227,10 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
         row = jnp.where(at < n_cand, order[s.reshape(-1)[jnp.minimum(at, n_cand - 1)]], n)
         return row.astype(jnp.int32), count
 
-    idx, count = jax.lax.map(one, jnp.arange(n, dtype=jnp.int32), batch_size=min(batch_size, n))
+    # at least two equal batches: a one-batch map is inlined, and XLA then fuses the bit arithmetic that makes an
+    # index into every (N, K) consumer of the list and recomputes it there (docs/benchmarks.md, "Small steps")
+    batches = max(-(-n // batch_size), min(2, n))
+    idx, count = jax.lax.map(one, jnp.arange(n, dtype=jnp.int32), batch_size=-(-n // batches))
     max_count = jnp.max(count)
     return NeighborList(
         idx=idx,
