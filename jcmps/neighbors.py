@@ -203,12 +203,14 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
 
     s_cap, k_cap = grid.cell_capacity, grid.max_neighbors
     columns = jnp.array([-1, 0, 1], dtype=jnp.int32)
-    slots = jnp.arange(s_cap, dtype=jnp.int32)
+    # each run is read through whole 64-bit words of slots (those past its capacity masked off), so that the
+    # candidates of a run pack into its own words without re-indexing (docs/benchmarks.md, "Small steps")
+    slots = jnp.arange(64 * -(-s_cap // 64), dtype=jnp.int32)
     # candidates are read from the sorted coordinates: each run is contiguous in memory
     sx, sy = pos[0, order], pos[1, order]
     rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))  # sorted position of each particle
     r2max = radius * radius
-    n_cand = 3 * s_cap
+    n_cand = 3 * slots.shape[0]
 
     def one(i):
         cx = ix[i] + columns
@@ -217,7 +219,7 @@ def build(pos, active, grid: CellGrid, radius: float, batch_size: int = 4096) ->
         lo = start[cx * ny + jnp.maximum(iy[i] - 1, 0)]
         hi = stop[cx * ny + jnp.minimum(iy[i] + 1, ny - 1)]
         first = lo[:, None] + slots[None, :]  # (3, S) positions in the sorted order
-        valid = valid_col[:, None] & (first < hi[:, None])
+        valid = valid_col[:, None] & (first < hi[:, None]) & (slots < s_cap)[None, :]
         s = jnp.clip(first, 0, n - 1)
         dx = sx[s] - pos[0, i]
         dy = sy[s] - pos[1, i]
