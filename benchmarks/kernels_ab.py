@@ -3,11 +3,13 @@
 Usage::
 
     python3 benchmarks/kernels_ab.py --base 63c2fad [--sizes 16000,32000] [--steps 3] [--repeats 3] [--one-thread]
+    python3 benchmarks/kernels_ab.py --base 63c2fad --case peer --sizes 0.01,0.005 [--peer-t0 0.3] ...
 
 The package at ``--base`` is extracted with ``git archive`` into a temporary folder and imported as ``jcmps_base``
 (jcmps imports itself relatively, so the renamed copy is self-contained). For each size the Lobovsky dam break of
 ``benchmarks/step.py`` (same resolution rule) is spun up with this checkout for ``--spinup-steps`` steps at Courant
-0.2; from that state both packages build their own ``Simulation`` (so each uses its own default neighbour
+0.2 (with ``--case peer``: the compiled peer's own dam break, ``benchmarks/peer_case.py``, at each spacing of
+``--sizes``, run to ``--peer-t0`` at its Δt); from that state both packages build their own ``Simulation`` (so each uses its own default neighbour
 capacities, grown on the saved state by the package's chunk driver, ``jcmps.driver.run_fitted_chunk``, where it
 has one), compile ``run_chunk`` for ``--steps`` steps at the scene's Courant number, and run it ``--repeats``
 times, interleaved. One JSON line per size: ``base_cpu_ms`` / ``new_cpu_ms`` (process CPU time per step, best of the
@@ -43,6 +45,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import step as bench  # noqa: E402  (benchmarks/step.py: resolution rule and spin-up)
+from peer_case import peer_overrides  # noqa: E402
 
 
 def extract(rev: str, into: str) -> None:
@@ -54,10 +57,10 @@ def extract(rev: str, into: str) -> None:
     os.rename(os.path.join(into, "jcmps"), os.path.join(into, "jcmps_base"))
 
 
-def package_run(pkg, k: int, state_np, phys_np, steps: int):
+def package_run(pkg, overrides: list[str], state_np, phys_np, steps: int):
     """(chunk function, state, physics, model, compile seconds) of package ``pkg`` on the saved state."""
     sim_mod, particles, step_mod = pkg.simulation, pkg.particles, pkg.integrate
-    cfg = sim_mod.load_config(bench.SCENE, [f"l0={bench.BASE_L0 / k!r}", "run.progress=false"])
+    cfg = sim_mod.load_config(bench.SCENE, overrides)
     sim = sim_mod.Simulation(cfg)
     state = particles.State(*[None if x is None else jnp.asarray(x) for x in state_np])
     phys = type(sim.physics)(*[None if x is None else jnp.asarray(x) for x in phys_np])
@@ -99,14 +102,27 @@ def phase_split(pkg, state, phys, model) -> dict:
     return {"neighbors": neighbours, "operators": t[None] - neighbours - solve, "solve": solve}
 
 
-def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
-    k = bench.choose_k(size)
+def spun_up_state(size, args, pkg) -> tuple[list[str], object, object, float]:
+    """(overrides, state, physics, l0) of the measured state: Lobovsky's dam break spun up as ``benchmarks/step.py``
+    does (``--case lobovsky``, ``size`` particles), or the peer's dam break (``--case peer``, l0 = ``size``
+    metres) run with this checkout (``pkg``) to ``--peer-t0`` at its own Δt."""
+    if args.case == "peer":
+        overrides = peer_overrides(size, args.peer_t0)
+        sim = pkg.simulation.Simulation(pkg.simulation.load_config(bench.SCENE, overrides))
+        sim.run()
+        return overrides, jax.device_get(sim.state), jax.device_get(sim.physics), size
+    k = bench.choose_k(int(size))
     sim = bench.spin_up(k, 0.15, args.spinup_steps, 0.2)
     phys, _, _ = bench.measurement_physics(sim)
-    state_np, phys_np = jax.device_get(sim.state), jax.device_get(phys)
+    l0 = bench.BASE_L0 / k
+    return [f"l0={l0!r}", "run.progress=false"], jax.device_get(sim.state), jax.device_get(phys), l0
+
+
+def ab_size(size, args, base_pkg, new_pkg) -> dict:
+    overrides, state_np, phys_np, l0 = spun_up_state(size, args, new_pkg)
     out = {}
     for name, pkg in (("base", base_pkg), ("new", new_pkg)):
-        run, model, compile_s = package_run(pkg, k, state_np, phys_np, args.steps)
+        run, model, compile_s = package_run(pkg, overrides, state_np, phys_np, args.steps)
         final, rec = jax.device_get(run())
         if np.any(rec.cell_overflow) or np.any(rec.list_overflow):
             raise RuntimeError(f"{name}: neighbour capacity overflow in the measured chunk")
@@ -124,7 +140,7 @@ def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
             o["cpu"].append(1e3 * (time.process_time() - c) / args.steps)
             o["wall"].append(1e3 * (time.perf_counter() - w) / args.steps)
     b, n = out["base"], out["new"]
-    res = {"requested_size": size, "n_particles": int(np.sum(np.asarray(state_np.kind) != bench.INACTIVE)),
+    res = {"case": args.case, "requested_size": size, "l0": l0, "n_particles": int(np.sum(np.asarray(state_np.kind) != bench.INACTIVE)),
            "steps": args.steps, "t_start": float(state_np.time), "base": args.base, "one_thread": args.one_thread}
     for name, o in out.items():
         res.update({f"{name}_cpu_ms": min(o["cpu"]), f"{name}_wall_ms": min(o["wall"]), f"{name}_grid": o["grid"],
@@ -142,7 +158,11 @@ def ab_size(size: int, args, base_pkg, new_pkg) -> dict:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--base", required=True, help="git revision to compare against")
-    parser.add_argument("--sizes", default="16000,32000", help="comma-separated target particle counts")
+    parser.add_argument("--case", choices=("lobovsky", "peer"), default="lobovsky",
+                        help="Lobovsky's dam break (benchmarks/step.py) or the compiled peer's (benchmarks/peer_case.py)")
+    parser.add_argument("--sizes", default="16000,32000",
+                        help="comma-separated target particle counts (--case peer: spacings l0 in metres)")
+    parser.add_argument("--peer-t0", type=float, default=0.3, help="--case peer: the measured state's time [s]")
     parser.add_argument("--steps", type=int, default=3, help="steps per timed chunk")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved timed chunks per package (best kept)")
     parser.add_argument("--spinup-steps", type=int, default=60, help="spin-up steps (Courant 0.2)")
@@ -158,7 +178,7 @@ def main(argv=None) -> None:
         import jcmps_base.simulation  # noqa: F401
         import jcmps.simulation  # noqa: F401
 
-        for size in [int(s) for s in args.sizes.split(",") if s.strip()]:
+        for size in [float(s) if args.case == "peer" else int(s) for s in args.sizes.split(",") if s.strip()]:
             res = ab_size(size, args, jcmps_base, jcmps)
             print(json.dumps(bench.rounded(res)), flush=True)
 

@@ -35,10 +35,10 @@ import numpy as np
 from jcmps import data, load_config
 from jcmps.signals import moving_average
 from jcmps.simulation import Simulation, SimulationError
+from peer_case import peer_overrides
 
 NOISE_WINDOW = (0.6, 1.0)  # s
 NOISE_AVERAGE = 0.05  # s, centred moving average removed before the standard deviation
-PEER_DT_AT_1CM = 4e-4  # s, MPS-Basic's time step at l0 = 0.01 (∝ l0)
 FACE = 0.005  # m, the sensors' face diameter: it fits sensor 1, centred 3 mm above the floor
 HYDROSTATIC_FACE = 0.02  # m, the tank floor's sensor
 
@@ -89,10 +89,7 @@ def lobovsky(l0: float, cs: float, extra: list[str]) -> list[dict]:
 
 
 def peer(l0: float, cs: float, wall_height: float, extra: list[str]) -> list[dict]:
-    dt = PEER_DT_AT_1CM * l0 / 0.01
-    sets = [f"l0={l0}", f"cs={cs}", "column_width=0.25", "column_height=0.5", "tank_width=1.0",
-            f"tank_height={wall_height}", "sensor_heights=[0.02]", f"sensor_face={FACE}", f"run.dt={dt}", "run.t_end=1.0",
-            "run.progress=false"] + extra
+    sets = peer_overrides(l0, 1.0, wall_height) + [f"cs={cs}", f"sensor_face={FACE}"] + extra
     sim, res, stop, wall = run("dam_break", sets)
     t = np.asarray(res.records.time)
     p = np.asarray(res.probe("sensor1")[1])
