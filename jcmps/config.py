@@ -262,7 +262,8 @@ class SolverOptions:
             the scaled operator has a unit diagonal); ``"chebyshev"`` (a polynomial in the operator);
             ``"multigrid"`` (one V-cycle of an aggregation multigrid on the neighbour cell grid); ``"auto"``
             (default): multigrid for a state of at least ``multigrid_min_particles`` particles, none below (on 2
-            CPU cores its setup costs more than it saves at 700–1600 particles and breaks even near 3000).
+            CPU cores the V-cycle costs more than the iterations it saves up to about 12 000 particles: 0.68× the
+            step without it at 2 956, 0.91× at 6 792, 1.0× at 12 697; docs/benchmarks.md, "Small steps").
         chebyshev_degree, chebyshev_ratio: degree of the Chebyshev preconditioner and the ratio λ_max/λ_min of the
             interval it inverts on.
         smoother_degree, smoother_ratio: the multigrid's Chebyshev smoother (applied before and after the coarse
@@ -292,7 +293,7 @@ class SolverOptions:
     max_n_ratio: float = 2.5
     min_n_ratio: float = 0.2
     preconditioner: Literal["auto", "none", "jacobi", "chebyshev", "multigrid"] = "auto"
-    multigrid_min_particles: int = 2500
+    multigrid_min_particles: int = 10000
     chebyshev_degree: int = 4
     chebyshev_ratio: float = 30.0
     smoother_degree: int = 1
