@@ -31,6 +31,10 @@ class Model:
     bodies: tuple[BodyMotion, ...] = ()
     stepping: TimeStepping = TimeStepping()
     adiabatic: bool = False  # a phase follows the adiabatic EOS (``jcmps.eos``; Physics.gamma, Physics.p_atm)
+    # the rows the blocked pair passes evaluate (``operators.map_rows``), as ranges [start, stop) of particle
+    # indices: every particle but the dummies, which no PPE row, gradient, collision or shift reads (a third of the
+    # rows of a small tank: docs/benchmarks.md, "Small steps"); empty: every row
+    pair_rows: tuple[tuple[int, int], ...] = ()
     # Derived lattice constants (filled in __post_init__).
     n0_n: float = field(init=False)
     n0_ppe: float = field(init=False)

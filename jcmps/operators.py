@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 DIM = 2
@@ -69,23 +70,40 @@ def pair_geometry(pos, idx, i=None) -> Pairs:
 ROW_BLOCK = 2048  # rows per block of ``map_rows``
 
 
-def map_rows(fn, pos, idx, block: int = ROW_BLOCK):
+def map_rows(fn, pos, idx, block: int = ROW_BLOCK, rows: tuple[tuple[int, int], ...] = ()):
     """``fn(pairs)`` evaluated on blocks of ``block`` rows of the neighbour list and joined: the same values as
     ``fn(pair_geometry(pos, idx))`` for a ``fn`` whose results are per row (leading axis N), up to rounding.
 
+    ``rows``: the particles whose rows are evaluated, as ranges [start, stop) (``Model.pair_rows``: every particle
+    but the dummies); the others' results are 0. Empty: every row.
+
     ``fn`` returns a pytree of arrays whose leading axis is the block's rows. The rows are cut into the fewest
     blocks of at most ``block`` rows, but at least two, of equal size ⌈N/blocks⌉, the last padded with sentinel
-    rows (of particle N − 1, no neighbours), whose results are dropped. Equal blocks: 2 162 rows make 2 × 1 081,
-    not 2 × 2 048, which nearly doubled the work. At least two: XLA inlines a one-block map into the whole-array
-    form, which took twice the time (docs/benchmarks.md, "Small steps").
+    rows (of the last row's particle, no neighbours), whose results are dropped. Equal blocks: 2 162 rows make
+    2 × 1 081, not 2 × 2 048, which nearly doubled the work. At least two: XLA inlines a one-block map into the
+    whole-array form, which took twice the time (docs/benchmarks.md, "Small steps").
     """
     n, k = idx.shape
-    nb = max(-(-n // block), min(2, n))
-    b = -(-n // nb)
-    idx_p = jnp.pad(idx, ((0, nb * b - n), (0, 0)), constant_values=n).reshape(nb, b, k)
-    rows_p = jnp.minimum(jnp.arange(nb * b, dtype=idx.dtype), n - 1).reshape(nb, b)
+    which = None
+    if rows:
+        which = np.concatenate([np.arange(a, b, dtype=np.int32) for a, b in rows])
+    m = n if which is None else len(which)
+    nb = max(-(-m // block), min(2, m))
+    b = -(-m // nb)
+    pad = nb * b - m
+    if which is None:
+        idx_p = jnp.pad(idx, ((0, pad), (0, 0)), constant_values=n).reshape(nb, b, k)
+        rows_p = jnp.minimum(jnp.arange(nb * b, dtype=idx.dtype), n - 1).reshape(nb, b)
+    else:
+        rows_p = jnp.asarray(np.concatenate([which, np.full(pad, which[-1], np.int32)]).reshape(nb, b))
+        idx_p = jnp.pad(idx[jnp.asarray(which)], ((0, pad), (0, 0)), constant_values=n).reshape(nb, b, k)
     out = jax.lax.map(lambda a: fn(pair_geometry(pos, a[1], a[0])), (rows_p, idx_p))
-    return jax.tree.map(lambda x: x.reshape((nb * b,) + x.shape[2:])[:n], out)
+
+    def joined(x):
+        x = x.reshape((nb * b,) + x.shape[2:])[:m]
+        return x if which is None else jnp.zeros((n,) + x.shape[1:], x.dtype).at[jnp.asarray(which)].set(x)
+
+    return jax.tree.map(joined, out)
 
 
 def within(pairs: Pairs, re: float, include=None):

@@ -35,7 +35,7 @@ from . import eos, neighbors, xdmf
 from .version import __version__
 from .config import ConfigError, RunOptions, Scheme, SolverOptions, as_table, from_table
 from .io import Writer, last_snapshot
-from .particles import FLUID, INACTIVE, Physics, State, make_state
+from .particles import DUMMY, FLUID, INACTIVE, Physics, State, make_state
 from . import scenes  # noqa: F401  (registers the built-in scenes)
 from .scenes import base as scene_base
 from .driver import Hooks, RunState, Schedule, SimulationError, drive, first_blowup, run_fitted_chunk
@@ -278,6 +278,7 @@ class Simulation:
             raise ConfigError(f"{int(outside.sum())} particles start outside the domain {s.lower}–{s.upper}")
         body_vel = np.array([[m.vx[0], m.vy[0]] for m in s.bodies]).reshape(-1, 2)
         self.state = make_state(s.pos, s.kind, s.phase, s.vel, capacity, s.body, s.normal, body_vel)
+        self.model = dataclasses.replace(self.model, pair_rows=non_dummy_ranges(np.asarray(self.state.kind)))
         self.capacity_log: list[dict[str, int]] = []  # each growth: the chunk's first step and the new capacities
         self.physics = Physics(
             rho=jnp.array([ph.rho for ph in s.phases]),
@@ -475,6 +476,14 @@ class Simulation:
                                                       n if n_active is None else n_active,
                                                       math.inf if t_stop is None else t_stop, grew)
         return new_state, rec
+
+
+def non_dummy_ranges(kind: np.ndarray) -> tuple[tuple[int, int], ...]:
+    """The runs [start, stop) of particle indices whose kind is not DUMMY (``Model.pair_rows``); a dummy particle
+    keeps its kind for the whole run."""
+    keep = np.concatenate([[False], kind != DUMMY, [False]])
+    edges = np.flatnonzero(np.diff(keep.astype(np.int8)))
+    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]))
 
 
 def run(scene: str | Path | dict[str, Any], out: str | Path | None = None, progress: bool | None = None,

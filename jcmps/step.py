@@ -141,7 +141,8 @@ def step(state: State, phys: Physics, model: Model, dt: jax.Array | float, upto:
     pairs = ops.pair_geometry(pos_star, nl.idx)  # whole list: for the terms that are not summed block by block
     if reached("neighbours", nl=nl, pairs=pairs):
         return done
-    geo = ops.map_rows(lambda pb: pair_sums(pb, state.vel, state.p, model, sch, m), pos_star, nl.idx)       # pair sums
+    geo = ops.map_rows(lambda pb: pair_sums(pb, state.vel, state.p, model, sch, m), pos_star, nl.idx,      # pair sums
+                       rows=model.pair_rows)
     if reached("pair_sums", geo=geo):
         return done
     vel_star = jnp.where(m.fluid, vel_pred + dt * phys.nu[phase] * geo["lap_u"].T, vel_pred)       # viscosity

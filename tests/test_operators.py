@@ -502,10 +502,20 @@ def test_map_rows_matches_the_whole_list():
                 "w": ops.hl_weights(pairs, re_ppe, 19.0, 0.5, some)}
 
     want = terms(ops.pair_geometry(pos, idx))
-    for block_rows in (37, 1000):  # several blocks with a padded remainder, one block
+    for block_rows in (37, 1000):  # several blocks with a padded remainder, one block (run as two)
         got = ops.map_rows(terms, pos, idx, block_rows)
         for key in want:
             np.testing.assert_allclose(got[key], want[key], rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(want[key]))))
+    # a subset of rows, as ranges: those rows as the whole list gives them, the others zero
+    ranges = ((0, 30), (41, 42), (90, pos.shape[1]))
+    chosen = np.zeros(pos.shape[1], bool)
+    for a, b in ranges:
+        chosen[a:b] = True
+    got = ops.map_rows(terms, pos, idx, 37, rows=ranges)
+    for key in want:
+        scale = 1e-13 * float(jnp.max(jnp.abs(want[key])))
+        np.testing.assert_allclose(np.asarray(got[key])[chosen], np.asarray(want[key])[chosen], rtol=1e-13, atol=scale)
+        assert not np.any(np.asarray(got[key])[~chosen])
 
     def loss(p, f):
         return jnp.sum(f(p)["grad"] ** 2) + jnp.sum(f(p)["div"] ** 2)

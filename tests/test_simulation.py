@@ -14,8 +14,8 @@ import pytest
 import jcmps
 from jcmps import io, neighbors
 from jcmps.config import ConfigError
-from jcmps.particles import FLUID, INACTIVE
-from jcmps.simulation import Simulation, load_config
+from jcmps.particles import DUMMY, FLUID, INACTIVE
+from jcmps.simulation import Simulation, load_config, non_dummy_ranges
 from jcmps.integrate import run_chunk
 
 
@@ -320,3 +320,17 @@ def test_a_second_run_call_continues_to_its_t_end():
     np.testing.assert_allclose(np.asarray(twice.state.pos), np.asarray(once.state.pos), rtol=0, atol=1e-12)
     with pytest.raises(ConfigError, match="not after"):
         twice.run(t_end=0.01)
+
+
+def test_pair_rows_are_every_particle_but_the_dummies():
+    """Model.pair_rows lists, as ranges, exactly the particles that are not dummies (the blocked pair passes skip
+    the dummies' rows, which no PPE row, gradient or collision reads)."""
+    assert non_dummy_ranges(np.array([0, 0, 2, 2, 1, 2, 0])) == ((0, 2), (4, 5), (6, 7))
+    assert non_dummy_ranges(np.array([2, 2])) == ()
+    sim = Simulation(load_config("hydrostatic", ["l0=0.04", "run.progress=false"]))
+    kind = np.asarray(sim.state.kind)
+    listed = np.zeros(kind.shape, bool)
+    for a, b in sim.model.pair_rows:
+        listed[a:b] = True
+    np.testing.assert_array_equal(listed, kind != DUMMY)
+    assert np.any(kind == DUMMY)

@@ -39,7 +39,8 @@ class SinglePhaseGradient(eqx.Module):
             return ops.gradient(p_ext, pb, model.re_n, model.n0_n, self.form, None, corr).T
 
         # the "cmps" form reads φ̂ of the neighbours: the whole list
-        grad = grad_rows(ctx.pairs) if self.form == "cmps" else ops.map_rows(grad_rows, ctx.pos_star, ctx.nl.idx)
+        grad = grad_rows(ctx.pairs) if self.form == "cmps" else ops.map_rows(grad_rows, ctx.pos_star, ctx.nl.idx,
+                                                                                     rows=model.pair_rows)
         return grad.T / rho
 
     def __call__(self, p, rho, ctx, state, phys, model):

@@ -57,7 +57,7 @@ class HSSource(eqx.Module):
                                                                m.fluid & ~m.gas, n_ppe)
         else:
             dndt_star = ops.map_rows(lambda pb: ops.dndt_hs(pb, ctx.vel_star, model.re_ppe, None), ctx.pos_star,
-                                     ctx.nl.idx)
+                                     ctx.nl.idx, rows=model.pair_rows)
             dndt_now = geo["dndt_now"] if self.ecs else None
             n_src = n_ppe
         n_ref = None

@@ -151,12 +151,13 @@ class Stabilisation(eqx.Module):
                 dist = dist * gas_spacing(strain, m.gas)
             pos_new = state.pos + ctx.dt * vel_new
             du = ops.map_rows(lambda pb: dynamic_stabilisation(pos_new, vel_new, ctx.dt, pb, m.fluid, m.solid, rho0,
-                                                               dist), ctx.pos_star, ctx.nl.idx)
+                                                               dist), ctx.pos_star, ctx.nl.idx, rows=model.pair_rows)
             vel_new = vel_new + du.T
         if self.collision:
             dist = self.collision_distance * model.l0
             collided = ops.map_rows(lambda pb: collide(vel_new, pb, m.fluid, m.solid, rho0, dist,
-                                                       self.restitution).T, ctx.pos_star, ctx.nl.idx)
+                                                       self.restitution).T, ctx.pos_star, ctx.nl.idx,
+                                    rows=model.pair_rows)
             vel_new = jnp.where(m.fluid, collided.T, vel_new)
         return vel_new
 
@@ -168,7 +169,7 @@ class Stabilisation(eqx.Module):
             include = m.active & ~m.gas
             delta = ops.map_rows(lambda pb: optimised_shift(pb, model.re_n, model.n0_n, model.l0, include,
                                                             self.liquid_shifting, self.shifting_max),
-                                 pos_new, ctx.nl.idx)
+                                 pos_new, ctx.nl.idx, rows=model.pair_rows)
             pos_new = pos_new + jnp.where(liquid, delta.T, 0.0)
         if self.shifting <= 0:
             return pos_new
