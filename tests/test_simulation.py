@@ -327,7 +327,7 @@ def test_pair_rows_are_every_particle_but_the_dummies():
     the dummies' rows, which no PPE row, gradient or collision reads)."""
     assert non_dummy_ranges(np.array([0, 0, 2, 2, 1, 2, 0])) == ((0, 2), (4, 5), (6, 7))
     assert non_dummy_ranges(np.array([2, 2])) == ()
-    sim = Simulation(load_config("hydrostatic", ["l0=0.04", "run.progress=false"]))
+    sim = Simulation(load_config("hydrostatic", ["l0=0.05", "run.progress=false"]))
     kind = np.asarray(sim.state.kind)
     listed = np.zeros(kind.shape, bool)
     for a, b in sim.model.pair_rows:
