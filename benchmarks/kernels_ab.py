@@ -9,9 +9,9 @@ The package at ``--base`` is extracted with ``git archive`` into a temporary fol
 (jcmps imports itself relatively, so the renamed copy is self-contained). For each size the Lobovsky dam break of
 ``benchmarks/step.py`` (same resolution rule) is spun up with this checkout for ``--spinup-steps`` steps at Courant
 0.2 (with ``--case peer``: the compiled peer's own dam break, ``benchmarks/peer_case.py``, at each spacing of
-``--sizes``, run to ``--peer-t0`` at its Δt); from that state both packages build their own ``Simulation`` (so each uses its own default neighbour
-capacities, grown on the saved state by the package's chunk driver, ``jcmps.driver.run_fitted_chunk``, where it
-has one), compile ``run_chunk`` for ``--steps`` steps at the scene's Courant number, and run it ``--repeats``
+``--sizes``, run to ``--peer-t0`` at its Δt); from that state both packages build their own ``Simulation`` (so
+each uses its own default neighbour capacities, grown on the saved state by the package's chunk driver,
+``jcmps.driver.run_fitted_chunk``, where it has one), compile ``run_chunk`` for ``--steps`` steps at the scene's Courant number, and run it ``--repeats``
 times, interleaved. One JSON line per size: ``base_cpu_ms`` / ``new_cpu_ms`` (process CPU time per step, best of the
 repeats: less sensitive than wall time to other jobs on shared cores; with ``--one-thread`` XLA runs single-threaded
 so that CPU time is the work done), ``*_wall_ms``, ``cpu_ratio`` and ``wall_ratio`` (new / base), the capacities
@@ -140,8 +140,8 @@ def ab_size(size, args, base_pkg, new_pkg) -> dict:
             o["cpu"].append(1e3 * (time.process_time() - c) / args.steps)
             o["wall"].append(1e3 * (time.perf_counter() - w) / args.steps)
     b, n = out["base"], out["new"]
-    res = {"case": args.case, "requested_size": size, "l0": l0, "n_particles": int(np.sum(np.asarray(state_np.kind) != bench.INACTIVE)),
-           "steps": args.steps, "t_start": float(state_np.time), "base": args.base, "one_thread": args.one_thread}
+    res = {"case": args.case, "requested_size": size, "l0": l0,
+           "n_particles": int(np.sum(np.asarray(state_np.kind) != bench.INACTIVE)), "steps": args.steps, "t_start": float(state_np.time), "base": args.base, "one_thread": args.one_thread}
     for name, o in out.items():
         res.update({f"{name}_cpu_ms": min(o["cpu"]), f"{name}_wall_ms": min(o["wall"]), f"{name}_grid": o["grid"],
                     f"{name}_compile_s": o["compile_s"], f"{name}_cg_iters_mean": o["iters"]})

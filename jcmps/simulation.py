@@ -479,11 +479,12 @@ class Simulation:
 
 
 def non_dummy_ranges(kind: np.ndarray) -> tuple[tuple[int, int], ...]:
-    """The runs [start, stop) of particle indices whose kind is not DUMMY (``Model.pair_rows``); a dummy particle
-    keeps its kind for the whole run."""
+    """The runs [start, stop) of particle indices whose kind is not DUMMY (``Model.pair_rows``; a dummy particle
+    keeps its kind for the whole run), or () where there is no dummy (every row: no rows to skip)."""
     keep = np.concatenate([[False], kind != DUMMY, [False]])
     edges = np.flatnonzero(np.diff(keep.astype(np.int8)))
-    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]))
+    ranges = tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]))
+    return () if ranges == ((0, len(kind)),) else ranges
 
 
 def run(scene: str | Path | dict[str, Any], out: str | Path | None = None, progress: bool | None = None,

@@ -326,7 +326,8 @@ def test_pair_rows_are_every_particle_but_the_dummies():
     """Model.pair_rows lists, as ranges, exactly the particles that are not dummies (the blocked pair passes skip
     the dummies' rows, which no PPE row, gradient or collision reads)."""
     assert non_dummy_ranges(np.array([0, 0, 2, 2, 1, 2, 0])) == ((0, 2), (4, 5), (6, 7))
-    assert non_dummy_ranges(np.array([2, 2])) == ()
+    assert non_dummy_ranges(np.array([2, 2])) == ()  # no row to evaluate: map_rows then takes every row
+    assert non_dummy_ranges(np.array([0, 1, 3])) == ()  # no dummy: every row
     sim = Simulation(load_config("hydrostatic", ["l0=0.05", "run.progress=false"]))
     kind = np.asarray(sim.state.kind)
     listed = np.zeros(kind.shape, bool)
