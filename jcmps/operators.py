@@ -70,12 +70,6 @@ def pair_geometry(pos, idx, i=None) -> Pairs:
 ROW_BLOCK = 2048  # rows per block of ``map_rows``
 
 
-def row_index(rows: tuple[tuple[int, int], ...]):
-    """The particle indices (int32 NumPy array) of the ranges [start, stop) in ``rows`` (``Model.pair_rows``), or
-    None for no ranges (every row)."""
-    return np.concatenate([np.arange(a, b, dtype=np.int32) for a, b in rows]) if rows else None
-
-
 def map_rows(fn, pos, idx, block: int = ROW_BLOCK, rows: tuple[tuple[int, int], ...] = ()):
     """``fn(pairs)`` evaluated on blocks of ``block`` rows of the neighbour list and joined: the same values as
     ``fn(pair_geometry(pos, idx))`` for a ``fn`` whose results are per row (leading axis N), up to rounding.
@@ -90,7 +84,9 @@ def map_rows(fn, pos, idx, block: int = ROW_BLOCK, rows: tuple[tuple[int, int], 
     whole-array form, which took twice the time (docs/benchmarks.md, "Small steps").
     """
     n, k = idx.shape
-    which = row_index(rows)
+    which = None
+    if rows:
+        which = np.concatenate([np.arange(a, b, dtype=np.int32) for a, b in rows])
     m = n if which is None else len(which)
     nb = max(-(-m // block), min(2, m))
     b = -(-m // nb)

@@ -33,7 +33,6 @@ import jax.numpy as jnp
 import lineax as lx
 from jax.ad_checkpoint import checkpoint_name
 
-from . import operators as ops
 from .config import SolverOptions
 
 
@@ -194,12 +193,8 @@ def slot_major(system: PPESystem, j):
     return system.coef.T, j.T
 
 
-def slot_matvec(coef_t, j_t, y, rows=None):
+def slot_matvec(coef_t, j_t, y):
     """Â y = y − Σ_k â_{i,k} y_{j(i,k)}, accumulated one neighbour slot k at a time from slot-major (K, N) arrays.
-
-    With ``rows`` (an index array of the rows that may hold coefficients, every other row's being zero), ``coef_t``
-    and ``j_t`` are those rows' slots only, (K, R), and every other row of Â y is y itself: the dummy particles'
-    rows, a third of a small tank's, are not read (``solve(..., rows=)``; docs/benchmarks.md, "Small steps").
 
     The same product as ``matvec`` up to summation order, without the N × K temporary of gathered y that
     ``matvec``'s row reduction writes and reads back (single-threaded on the spun-up dam break, 2-core CPU, 32 MiB
@@ -207,9 +202,7 @@ def slot_matvec(coef_t, j_t, y, rows=None):
     the cache). The slots are a ``fori_loop``, not K unrolled terms: the same sums in the same order, a twelfth of
     the program (every step program holds several products), 5–6 s less compile time per step program, and the
     same time per step (docs/benchmarks.md)."""
-    start = y if rows is None else y[rows]
-    acc = jax.lax.fori_loop(0, j_t.shape[0], lambda k, acc: acc - coef_t[k] * y[j_t[k]], start)
-    return acc if rows is None else y.at[rows].set(acc)
+    return jax.lax.fori_loop(0, j_t.shape[0], lambda k, acc: acc - coef_t[k] * y[j_t[k]], y)
 
 
 RESIDUAL_EVERY = 10  # CG recomputes its residual as b − Â y every this many iterations (rounding drift)
@@ -319,23 +312,14 @@ UPDATE_SCALE = 1e6
 SOLUTION_NAME = "ppe_solution"
 
 
-def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid_shape=None,
-          rows: tuple[tuple[int, int], ...] = ()) -> PPESolution:
+def solve(system: PPESystem, j, p_guess, opts: SolverOptions, cell_xy=None, grid_shape=None) -> PPESolution:
     """Solve the scaled PPE, warm-started from ``p_guess``; returns p = y / √D with iteration count and residual.
 
     ``cell_xy`` ((ix, iy) of every particle on the neighbour grid) and ``grid_shape`` are needed by the multigrid
-    preconditioner only (see ``preconditioner``). ``rows``: ranges [start, stop) of the particles whose rows may be
-    unknowns (``Model.pair_rows``: all but the dummies); the solve's products skip the others, whose coefficients
-    are zero (``slot_matvec``). Empty: every row."""
+    preconditioner only (see ``preconditioner``)."""
     coef_t, j_t = slot_major(system, j)  # transposed once per solve, read by every product of the solve
     precond = preconditioner(system, j, opts, cell_xy, grid_shape, (coef_t, j_t))
-    which = ops.row_index(rows)
-    if which is None:
-        mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
-    else:
-        which = jnp.asarray(which)
-        sub_c, sub_j = coef_t[:, which], j_t[:, which]
-        mv = lambda y: slot_matvec(sub_c, sub_j, y, which)  # noqa: E731
+    mv = lambda y: slot_matvec(coef_t, j_t, y)  # noqa: E731
     y0 = jnp.where(system.unknown, system.sqrt_diag * p_guess, 0.0) if opts.warm_start else jnp.zeros_like(system.rhs)
     y0 = jax.lax.stop_gradient(y0)
 

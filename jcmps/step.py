@@ -117,7 +117,7 @@ def solve_pressure(sch: StepScheme, ctx: Context, surface, rho, kappa, source, s
     system = ppe.assemble(ctx.geo["lap_w"], ctx.pairs.j, m.member, surface, rho, kappa, source, state.p, ctx.dt,
                           sch.closed_compatibility, p_d, None if phi is None else phi / (1.0 - phi))
     # aggregates of the multigrid preconditioner: the cells of pos_star, as the neighbour build binned them
-    sol = ppe.solve(system, ctx.pairs.j, state.p, model.solver, ctx.nl.cell_xy, model.grid.shape, model.pair_rows)
+    sol = ppe.solve(system, ctx.pairs.j, state.p, model.solver, ctx.nl.cell_xy, model.grid.shape)
     p = sol.p if p_d is None else jnp.where(system.unknown, sol.p, jnp.where(m.member & surface, p_d, 0.0))
     return (jnp.maximum(p, 0.0) if sch.clip_negative_pressure else p), sol, system
 

@@ -408,18 +408,6 @@ def test_slot_major_product_is_the_row_major_product(sysdata):
     g_rows = jax.grad(lambda c: w @ ppe.matvec(system._replace(coef=c), j, y))(system.coef)
     g_slots = jax.grad(lambda c: w @ ppe.slot_matvec(*ppe.slot_major(system._replace(coef=c), j), y))(system.coef)
     np.testing.assert_allclose(np.asarray(g_slots), np.asarray(g_rows), rtol=1e-14, atol=1e-14)
-    # restricted to the unknown rows and a few others (every row outside them has zero coefficients): the same
-    # product, bit for bit, and the same derivative on the rows it reads (the others' coefficients are not read;
-    # in the solver they are zeros by a `where`, which passes them no gradient either)
-    keep = np.asarray(system.unknown).copy()
-    keep[::7] = True
-    rows = jnp.asarray(np.flatnonzero(keep).astype(np.int32))
-    sub = ppe.slot_matvec(coef_t[:, rows], j_t[:, rows], y, rows)
-    np.testing.assert_array_equal(np.asarray(sub), np.asarray(ppe.slot_matvec(coef_t, j_t, y)))
-    g_sub = jax.grad(lambda c: w @ ppe.slot_matvec(*(a[:, rows] for a in ppe.slot_major(system._replace(coef=c), j)),
-                                                   y, rows))(system.coef)
-    np.testing.assert_allclose(np.asarray(g_sub)[keep], np.asarray(g_rows)[keep], rtol=1e-14, atol=1e-14)
-    assert not np.any(np.asarray(g_sub)[~keep])
 
 
 def test_ppe_operator_is_positive_definite(sysdata):
