@@ -89,7 +89,7 @@ def lobovsky(l0: float, cs: float, extra: list[str]) -> list[dict]:
 
 
 def peer(l0: float, cs: float, wall_height: float, extra: list[str]) -> list[dict]:
-    sets = peer_overrides(l0, 1.0, wall_height) + [f"cs={cs}", f"sensor_face={FACE}"] + extra
+    sets = peer_overrides(l0, 1.0, wall_height) + [f"cs={cs}"] + extra
     sim, res, stop, wall = run("dam_break", sets)
     t = np.asarray(res.records.time)
     p = np.asarray(res.probe("sensor1")[1])

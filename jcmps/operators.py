@@ -96,12 +96,13 @@ def map_rows(fn, pos, idx, block: int = ROW_BLOCK, rows: tuple[tuple[int, int], 
         rows_p = jnp.minimum(jnp.arange(nb * b, dtype=idx.dtype), n - 1).reshape(nb, b)
     else:
         rows_p = jnp.asarray(np.concatenate([which, np.full(pad, which[-1], np.int32)]).reshape(nb, b))
-        idx_p = jnp.pad(idx[jnp.asarray(which)], ((0, pad), (0, 0)), constant_values=n).reshape(nb, b, k)
+        which = jnp.asarray(which)
+        idx_p = jnp.pad(idx[which], ((0, pad), (0, 0)), constant_values=n).reshape(nb, b, k)
     out = jax.lax.map(lambda a: fn(pair_geometry(pos, a[1], a[0])), (rows_p, idx_p))
 
     def joined(x):
         x = x.reshape((nb * b,) + x.shape[2:])[:m]
-        return x if which is None else jnp.zeros((n,) + x.shape[1:], x.dtype).at[jnp.asarray(which)].set(x)
+        return x if which is None else jnp.zeros((n,) + x.shape[1:], x.dtype).at[which].set(x)
 
     return jax.tree.map(joined, out)
 
